@@ -1,0 +1,1 @@
+"""Decentralized excitation controllers: AEC (the paper's eq. 17), RNC baseline, none."""

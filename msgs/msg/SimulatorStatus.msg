@@ -1,0 +1,19 @@
+# Simulator run status. Published on /grid/status at each step and at every state change.
+
+uint8 STATE_WAITING = 0    # waiting for controllers (handshake)
+uint8 STATE_RUNNING = 1
+uint8 STATE_DONE = 2       # horizon reached
+uint8 STATE_DIVERGED = 3   # numerical divergence or loss of synchronism; see message
+uint8 STATE_ERROR = 4
+
+std_msgs/Header header     # stamp = simulation time
+uint8 state                # STATE_* above
+uint64 step                # last completed lockstep index
+uint16 machines_total
+uint16 machines_ready      # controllers that answered the handshake
+uint64 missed_deadlines    # total commands that missed their deadline so far
+uint16[] missed_now        # machine indices (1-based) that missed this step's deadline
+uint16[] rejected_now      # machine indices whose command was refused this step (wrong index, NaN)
+float64 step_wall_ms       # wall time of the last step, ms
+float64 real_time_factor   # simulated seconds per wall second since the start of the run
+string message

@@ -1,0 +1,1 @@
+"""Structure-preserving grid simulator (numerics carry no ROS import)."""

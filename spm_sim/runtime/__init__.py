@@ -1,0 +1,1 @@
+"""ROS 2 runtime: simulator and controller processes, recorder, launcher."""

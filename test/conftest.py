@@ -1,0 +1,65 @@
+"""Shared fixtures: ROS 2 environments for tests that start real processes."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from spm_sim.runtime.dds import random_domain_id, ros_environment
+
+REPO = Path(__file__).resolve().parents[1]
+VENV = Path(sys.prefix)
+
+# What `source .venv/bin/activate` (or a ROS install's setup.bash) provides.
+if str(VENV) not in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+    os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        filter(None, [str(VENV), os.environ.get("AMENT_PREFIX_PATH")]))
+
+
+@pytest.fixture
+def ros_env() -> dict[str, str]:
+    """Environment for ROS processes of one test: its own random domain, loopback only."""
+    env = ros_environment(random_domain_id(random.Random()), many_participants=True)
+    env["PATH"] = f"{VENV / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class ProcessGroup:
+    """Processes started by one test, always ended (by pid) when the test ends."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, args: list[str], env: dict[str, str], **kwargs) -> subprocess.Popen:
+        proc = subprocess.Popen(
+            args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True, **kwargs,
+        )
+        self.procs.append(proc)
+        return proc
+
+    def stop_all(self, timeout: float = 10.0) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+
+
+@pytest.fixture
+def processes() -> Iterator[ProcessGroup]:
+    group = ProcessGroup()
+    yield group
+    group.stop_all()
