@@ -1,0 +1,198 @@
+"""ROS 2 controller node: one machine's excitation controller (aec | rnc | none).
+
+A thin adapter around aec_node.controllers: parameters in, ExcitationCommand out. It
+subscribes to its own machine's measurement topic only and publishes its own command (and a
+diagnostic status): the paper's local-information property, checked on the live graph by
+test/test_runtime_graph.py.
+
+    ros2 run spm_aec controller --ros-args -r __ns:=/machine_07 -p machine_index:=7 \
+        --params-file config/controllers.yaml -p use_sim_time:=true
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import sys
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from spm_msgs.msg import ControllerStatus, ExcitationCommand, MachineMeasurement
+
+from aec_node.controllers import LocalController, LocalMachineParams, make_controller
+from aec_node.settings import flatten_settings, settings_from_dict
+from spm_sim import topics
+from spm_sim.runtime.convert import local_measurement
+from spm_sim.runtime.qos import COMMAND_QOS, MEASUREMENT_QOS, STATUS_QOS
+from spm_sim.runtime.spin import spin_until_shutdown
+
+MACHINE_PREFIX = "machine."  # the machine's own nominal parameters, system base
+
+
+@functools.cache
+def machine_data(case: str, dynamics: str):
+    """The case's machine data (cached: composed mode builds every node from one load)."""
+    from spm_sim.case import load_case
+    from spm_sim.dynamics import load_dynamics
+
+    return load_dynamics(dynamics, load_case(case))
+
+
+class ControllerNode(Node):
+    """One machine's controller, configured entirely by ROS parameters."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__("controller", **node_kwargs)
+        self.machine_index = self._declare_machine_index()
+        settings = self._declare_settings()
+        dt = self.declare_parameter("dt_control", 0.01).value
+        self.status_every = max(1, int(self.declare_parameter("status_every", 10).value))
+        params = self._machine_params()
+        self.controller: LocalController = make_controller(settings.kind, params, settings, dt)
+        self.kind = settings.kind
+        self.wrong_index = 0
+        j = self.machine_index
+        self.command_pub = self.create_publisher(
+            ExcitationCommand, topics.command_topic(j), COMMAND_QOS)
+        self.status_pub = self.create_publisher(
+            ControllerStatus, topics.controller_status_topic(j), STATUS_QOS)
+        self.create_subscription(MachineMeasurement, topics.measurement_topic(j),
+                                 self.on_measurement, MEASUREMENT_QOS)
+        self.get_logger().info(
+            f"machine {j}: {self.kind} controller, dt={dt:g} s, "
+            f"x'_d={params.x_d_p:.4g} pu (system base)")
+
+    # --- parameters ----------------------------------------------------------------------
+    def _declare_machine_index(self) -> int:
+        j = self.declare_parameter("machine_index", 0).value
+        n = self.declare_parameter("n_machines", 0).value
+        if not isinstance(j, int) or j < 1 or (n and j > n):
+            upper = f"..{n}" if n else ""
+            raise ValueError(f"parameter machine_index must be an integer in 1{upper}, got {j!r}")
+        return j
+
+    def _declare_settings(self):
+        values = {}
+        for name, default in flatten_settings().items():
+            values[name] = self.declare_parameter(name, default).value
+        return settings_from_dict(values)
+
+    def _machine_params(self) -> LocalMachineParams:
+        """Own nominal parameters: given as machine.* parameters, else the dynamics file's row."""
+        given = {}
+        for name in LocalMachineParams.NAMES:
+            value = self.declare_parameter(MACHINE_PREFIX + name, math.nan).value
+            if math.isfinite(value):
+                given[name] = value
+        case = self.declare_parameter("case", "case118").value
+        dynamics = self.declare_parameter("dynamics", "case118_dynamics").value
+        if set(given) >= {"x_d_p", "x_q_p"}:
+            return LocalMachineParams.from_dict(given)
+        data = machine_data(case, dynamics)
+        if self.machine_index > len(data):
+            raise ValueError(f"machine_index {self.machine_index} out of range 1..{len(data)} "
+                             f"of {case}/{dynamics}")
+        own = LocalMachineParams.from_object(data.params(self.machine_index - 1))
+        return LocalMachineParams.from_dict({**own.to_dict(), **given})
+
+    # --- one sample ----------------------------------------------------------------------
+    def on_measurement(self, msg: MachineMeasurement) -> None:
+        if msg.machine_index != self.machine_index:
+            self.wrong_index += 1
+            self.get_logger().warning(
+                f"ignored a measurement for machine {msg.machine_index} on machine "
+                f"{self.machine_index}'s topic ({self.wrong_index} so far)",
+                throttle_duration_sec=5.0)
+            return
+        u, status = self.controller.update(local_measurement(msg))
+        cmd = ExcitationCommand()
+        cmd.header.stamp = msg.header.stamp
+        cmd.header.frame_id = msg.header.frame_id
+        cmd.machine_index = self.machine_index
+        cmd.step = msg.step
+        cmd.u = u
+        cmd.controller_kind = self.kind
+        cmd.controller_id = self.get_fully_qualified_name()
+        cmd.status = status
+        cmd.rejected_inputs = self.controller.rejected_inputs
+        self.command_pub.publish(cmd)
+        if msg.step % self.status_every == 0:
+            self.publish_status(msg)
+
+    def publish_status(self, msg: MachineMeasurement) -> None:
+        diag = self.controller.diagnostics()
+        status = ControllerStatus()
+        status.header.stamp = msg.header.stamp
+        status.machine_index = self.machine_index
+        status.controller_kind = self.kind
+        status.last_step = msg.step
+        status.rejected_inputs = self.controller.rejected_inputs
+        status.estimates = [float(v) for v in diag.get("estimates", [])]
+        status.e_q_tilde = float(diag.get("e_q_tilde", math.nan))
+        status.lyapunov_w = float(diag.get("lyapunov_w", math.nan))
+        self.status_pub.publish(status)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of `ros2 run spm_aec controller`."""
+    rclpy.init(args=args)
+    try:
+        node = ControllerNode()
+    except (ValueError, TypeError) as exc:
+        rclpy.logging.get_logger("controller").error(f"bad configuration: {exc}")
+        rclpy.try_shutdown()
+        return 2
+    try:
+        spin_until_shutdown([node])
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main_composed(args: list[str] | None = None) -> int:
+    """All controllers as nodes of one process (fast batch runs; same numbers).
+
+    Parameters: machines (list of 1-based indices) plus everything a single controller takes;
+    each node gets its own machine_index and namespace.
+    """
+    rclpy.init(args=args)
+    bootstrap = Node("controllers", automatically_declare_parameters_from_overrides=True)
+    try:
+        machines = [int(j) for j in bootstrap.get_parameter_or(
+            "machines", Parameter("machines", value=[])).value]
+        shared = {p.name: p.value for p in bootstrap.get_parameters_by_prefix("").values()
+                  if p.name not in ("machines", "machine_index", "use_sim_time")}
+        use_sim_time = bootstrap.get_parameter_or(
+            "use_sim_time", Parameter("use_sim_time", value=False)).value
+        if not machines:
+            raise ValueError("parameter machines (list of 1-based machine indices) is empty")
+        nodes = [ControllerNode(
+            namespace=topics.machine_namespace(j), use_global_arguments=False,
+            parameter_overrides=[Parameter(k, value=v) for k, v in shared.items()]
+            + [Parameter("machine_index", value=j), Parameter("use_sim_time", value=use_sim_time)],
+        ) for j in machines]
+    except (ValueError, TypeError) as exc:
+        bootstrap.get_logger().error(f"bad configuration: {exc}")
+        bootstrap.destroy_node()
+        rclpy.try_shutdown()
+        return 2
+    bootstrap.destroy_node()
+    try:
+        spin_until_shutdown(nodes)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

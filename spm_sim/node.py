@@ -1,0 +1,340 @@
+"""ROS 2 grid-simulator node: the DAE plant in lockstep with the controller nodes.
+
+A thin adapter around spm_sim.simulator.Simulator. At sample k it publishes /clock and every
+machine's measurement on that machine's own topic, collects the commands answering step k
+(until a per-step deadline), publishes the system snapshot, then advances the DAE to t_{k+1}
+holding the commands (zero-order hold). In "realtime" mode it paces itself to the wall clock
+and uses the latest command of each machine instead.
+
+    ros2 run spm_aec simulator --ros-args -p scenario:=config/scenarios/s2_fault_bus1.yaml
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from spm_msgs.msg import (
+    ExcitationCommand,
+    MachineMeasurement,
+    ScenarioEvent,
+    SimulatorStatus,
+    SystemSnapshot,
+)
+
+from spm_sim import topics
+from spm_sim.runtime.convert import measurement_messages, sim_time, snapshot_message
+from spm_sim.runtime.qos import (
+    CLOCK_QOS,
+    COMMAND_QOS,
+    EVENTS_QOS,
+    MEASUREMENT_QOS,
+    SNAPSHOT_QOS,
+    STATUS_QOS,
+)
+from spm_sim.runtime.spin import install_sigterm_as_shutdown, make_executor
+from spm_sim.scenario import ScenarioError, load_scenario
+from spm_sim.simulator import SimulationDiverged, Simulator
+
+MODES = ("lockstep", "realtime")
+MISSING = ("hold", "zero")
+EXIT_OK, EXIT_CONFIG, EXIT_DIVERGED, EXIT_HANDSHAKE, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
+
+
+@dataclass
+class CommandBoard:
+    """The commands of the current step, and the bookkeeping of missed ones."""
+
+    m: int
+    missing_policy: str
+    lost_after: int
+    u_applied: np.ndarray = field(init=False)
+    u_new: np.ndarray = field(init=False)
+    answered: np.ndarray = field(init=False)
+    consecutive_misses: np.ndarray = field(init=False)
+    missed_total: int = 0
+    rejected_now: list[int] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.u_applied = np.zeros(self.m)
+        self.u_new = np.zeros(self.m)
+        self.answered = np.zeros(self.m, dtype=bool)
+        self.consecutive_misses = np.zeros(self.m, dtype=int)
+
+    def open_step(self) -> None:
+        self.answered[:] = False
+        self.rejected_now = []
+
+    def accept(self, j: int, u: float) -> None:
+        self.u_new[j] = u
+        self.answered[j] = True
+
+    def close_step(self) -> tuple[list[int], list[int], list[int]]:
+        """Apply the step's commands; returns (missed, newly lost, rejoined) 0-based indices."""
+        missed = np.flatnonzero(~self.answered)
+        rejoined = np.flatnonzero(self.answered & (self.consecutive_misses >= self.lost_after))
+        self.u_applied[self.answered] = self.u_new[self.answered]
+        if self.missing_policy == "zero":
+            self.u_applied[missed] = 0.0
+        self.consecutive_misses[self.answered] = 0
+        self.consecutive_misses[missed] += 1
+        self.missed_total += len(missed)
+        lost = np.flatnonzero(self.consecutive_misses == self.lost_after)
+        return missed.tolist(), lost.tolist(), rejoined.tolist()
+
+    @property
+    def all_answered(self) -> bool:
+        return bool(self.answered.all())
+
+
+class SimulatorNode(Node):
+    def __init__(self) -> None:
+        super().__init__("simulator")
+        scenario = load_scenario(self.declare_parameter("scenario", "s2_fault_bus1").value)
+        runtime = scenario.runtime
+        self.mode = self._choice("mode", runtime.get("mode", "lockstep"), MODES)
+        self.deadline_s = self._positive("deadline_s", runtime.get("deadline_s", 2.0))
+        self.handshake_timeout_s = self._positive(
+            "handshake_timeout_s", runtime.get("handshake_timeout_s", 120.0))
+        self.resend_s = self._positive("resend_s", 0.5)
+        self.realtime_factor = self._positive("realtime_factor", 1.0)
+        self.expect_commands = bool(self.declare_parameter("expect_commands", True).value)
+        missing = self._choice("missing_command", runtime.get("missing_command", "hold"),
+                               MISSING)
+        lost_after = int(self.declare_parameter("lost_after_steps", 5).value)
+        t_end = float(self.declare_parameter("t_end", math.nan).value)
+        if math.isfinite(t_end):
+            scenario = scenario.with_(t_end=t_end)
+        self.sim = Simulator(scenario)
+        self.m = self.sim.n_machines
+        self.board = CommandBoard(self.m, missing, max(1, lost_after))
+        self.frame_ids = [topics.machine_namespace(j + 1).lstrip("/") for j in range(self.m)]
+        self.events_published = 0
+        self.wall_start = time.monotonic()
+        self.step_wall_ms = 0.0
+        self.spin_executor = make_executor()
+        self._create_interfaces()
+        self.get_logger().info(
+            f"scenario {scenario.name}: {self.m} machines, {self.sim.case.n_bus} buses, "
+            f"h={scenario.h:g} s, dt_control={scenario.dt_control:g} s, t_end={scenario.t_end:g} s,"
+            f" mode={self.mode}")
+
+    # --- set-up ----------------------------------------------------------------------------
+    def _choice(self, name: str, default: str, options: tuple[str, ...]) -> str:
+        value = self.declare_parameter(name, default).value
+        if value not in options:
+            raise ValueError(f"parameter {name} must be one of {options}, got {value!r}")
+        return value
+
+    def _positive(self, name: str, default: float) -> float:
+        value = float(self.declare_parameter(name, float(default)).value)
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"parameter {name} must be > 0, got {value!r}")
+        return value
+
+    def _create_interfaces(self) -> None:
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
+        self.snapshot_pub = self.create_publisher(SystemSnapshot, topics.SNAPSHOT, SNAPSHOT_QOS)
+        self.events_pub = self.create_publisher(ScenarioEvent, topics.EVENTS, EVENTS_QOS)
+        self.status_pub = self.create_publisher(SimulatorStatus, topics.STATUS, STATUS_QOS)
+        self.measurement_pubs = [
+            self.create_publisher(MachineMeasurement, topics.measurement_topic(j + 1),
+                                  MEASUREMENT_QOS) for j in range(self.m)]
+        for j in range(self.m):
+            self.create_subscription(ExcitationCommand, topics.command_topic(j + 1),
+                                     lambda msg, j=j: self.on_command(j, msg), COMMAND_QOS)
+        self.spin_executor.add_node(self)
+
+    # --- commands ---------------------------------------------------------------------------
+    def on_command(self, j: int, msg: ExcitationCommand) -> None:
+        """Command received on machine j's topic (j 0-based); refused unless it is consistent."""
+        if msg.machine_index != j + 1:
+            self.board.rejected_now.append(j + 1)
+            self.get_logger().warning(
+                f"refused a command for machine {msg.machine_index} on "
+                f"{topics.command_topic(j + 1)}", throttle_duration_sec=2.0)
+            return
+        if not math.isfinite(msg.u):
+            self.board.rejected_now.append(j + 1)
+            self.get_logger().warning(f"refused a non-finite command from machine {j + 1}",
+                                      throttle_duration_sec=2.0)
+            return
+        if self.mode == "realtime" or msg.step == self.sim.step_index:
+            self.board.accept(j, msg.u)
+
+    # --- publishing ------------------------------------------------------------------------
+    def publish_sample(self) -> None:
+        stamp = sim_time(self.sim.t)
+        self.clock_pub.publish(Clock(clock=stamp))
+        for pub, msg in zip(self.measurement_pubs,
+                            measurement_messages(self.sim.measurements(), self.frame_ids),
+                            strict=True):
+            pub.publish(msg)
+
+    def publish_snapshot(self) -> None:
+        snap = self.sim.snapshot()
+        self.snapshot_pub.publish(
+            snapshot_message(snap, self.board.u_applied, self.sim.machine_buses))
+
+    def publish_new_events(self) -> None:
+        for t, ev in self.sim.applied_events[self.events_published:]:
+            msg = ScenarioEvent()
+            msg.header.stamp = sim_time(t)
+            msg.kind = ev.kind
+            p = ev.params
+            msg.bus = int(p.get("bus", 0))
+            msg.from_bus = int(p.get("from_bus", 0))
+            msg.to_bus = int(p.get("to_bus", 0))
+            value = p.get("fraction", math.hypot(p.get("r", math.nan), p.get("x", math.nan)))
+            msg.value = float(value)
+            msg.description = ev.describe()
+            self.events_pub.publish(msg)
+            self.get_logger().info(f"event: {msg.description}")
+        self.events_published = len(self.sim.applied_events)
+
+    def publish_status(self, state: int, message: str = "", missed: list[int] | None = None,
+                       ready: int | None = None) -> None:
+        status = SimulatorStatus()
+        status.header.stamp = sim_time(self.sim.t)
+        status.state = state
+        status.step = self.sim.step_index
+        status.machines_total = self.m
+        status.machines_ready = int(self.board.answered.sum()) if ready is None else ready
+        status.missed_deadlines = self.board.missed_total
+        status.missed_now = [j + 1 for j in (missed or [])]
+        status.rejected_now = sorted(set(self.board.rejected_now))
+        status.step_wall_ms = self.step_wall_ms
+        elapsed = time.monotonic() - self.wall_start
+        status.real_time_factor = self.sim.t / elapsed if elapsed > 0 else 0.0
+        status.message = message
+        self.status_pub.publish(status)
+
+    # --- the loop --------------------------------------------------------------------------
+    def spin_until(self, wall_deadline: float, done=lambda: False) -> None:
+        while rclpy.ok() and not done():
+            remaining = wall_deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            self.spin_executor.spin_once(timeout_sec=min(remaining, 0.05))
+
+    def handshake(self) -> bool:
+        """Re-send the step-0 sample until every controller has answered it."""
+        if not self.expect_commands:
+            return True
+        self.board.open_step()
+        give_up = time.monotonic() + self.handshake_timeout_s
+        last_report = -1
+        while rclpy.ok() and time.monotonic() < give_up:
+            self.publish_sample()
+            self.spin_until(time.monotonic() + self.resend_s, lambda: self.board.all_answered)
+            ready = int(self.board.answered.sum())
+            if ready != last_report:
+                self.get_logger().info(f"handshake: {ready}/{self.m} controllers ready")
+                self.publish_status(SimulatorStatus.STATE_WAITING, "handshake")
+                last_report = ready
+            if self.board.all_answered:
+                return True
+        missing = [j + 1 for j in np.flatnonzero(~self.board.answered)]
+        self.get_logger().error(f"handshake timed out; no answer from machines {missing}")
+        return False
+
+    def collect_commands(self) -> None:
+        if not self.expect_commands:  # plant alone: u = 0 for every machine
+            self.board.answered[:] = True
+            return
+        if self.mode == "lockstep":
+            self.spin_until(time.monotonic() + self.deadline_s, lambda: self.board.all_answered)
+        else:
+            sample_wall = self.wall_start + self.sim.scenario.dt_control * (
+                self.sim.step_index + 1) / self.realtime_factor
+            self.spin_until(sample_wall)
+            self.board.answered[:] = True  # realtime: the latest command of each machine
+
+    def step_once(self) -> list[int]:
+        """Sample k: publish, collect, log; returns the machines (0-based) that missed."""
+        self.publish_sample()
+        self.collect_commands()
+        missed, lost, rejoined = self.board.close_step()
+        for j in lost:
+            self.get_logger().error(f"machine {j + 1}: controller lost (no answer for "
+                                    f"{self.board.lost_after} steps); holding its input")
+        for j in rejoined:
+            self.get_logger().info(f"machine {j + 1}: controller answered again (rejoined)")
+        if missed and self.expect_commands:
+            self.get_logger().warning(
+                f"step {self.sim.step_index}: {len(missed)} command(s) missed the deadline "
+                f"({[j + 1 for j in missed][:10]})", throttle_duration_sec=2.0)
+        self.publish_snapshot()
+        return missed
+
+    def run(self) -> int:
+        if self.mode == "lockstep" and not self.handshake():
+            self.publish_status(SimulatorStatus.STATE_ERROR, "handshake timed out")
+            return EXIT_HANDSHAKE
+        if self.mode == "lockstep":
+            self.board.close_step()  # step 0's answers are in; start the clock now
+            self.board.missed_total = 0
+        self.wall_start = time.monotonic()
+        self.get_logger().info("running")
+        while rclpy.ok():
+            t0 = time.perf_counter()
+            self.board.open_step()
+            missed = self.step_once()
+            if self.sim.done:
+                self.publish_status(SimulatorStatus.STATE_DONE, "horizon reached", missed)
+                self.get_logger().info(self.summary())
+                return EXIT_OK
+            try:
+                self.sim.advance(self.board.u_applied)
+            except SimulationDiverged as exc:
+                self.publish_new_events()
+                self.publish_status(SimulatorStatus.STATE_DIVERGED, str(exc), missed)
+                self.get_logger().error(str(exc))
+                return EXIT_DIVERGED
+            self.publish_new_events()
+            self.step_wall_ms = (time.perf_counter() - t0) * 1e3
+            self.publish_status(SimulatorStatus.STATE_RUNNING, "", missed)
+        self.publish_status(SimulatorStatus.STATE_ERROR, "interrupted")
+        return EXIT_INTERRUPTED
+
+    def summary(self) -> str:
+        wall = time.monotonic() - self.wall_start
+        steps = self.sim.step_index
+        return (f"done: {steps} steps, t={self.sim.t:g} s, wall {wall:.2f} s "
+                f"({steps / wall if wall else 0:.1f} steps/s, real-time factor "
+                f"{self.sim.t / wall if wall else 0:.2f}), missed deadlines "
+                f"{self.board.missed_total}")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of `ros2 run spm_aec simulator`; exit code says how the run ended."""
+    rclpy.init(args=args)
+    install_sigterm_as_shutdown()
+    try:
+        node = SimulatorNode()
+    except (ScenarioError, ValueError, FileNotFoundError) as exc:
+        rclpy.logging.get_logger("simulator").error(f"bad configuration: {exc}")
+        rclpy.try_shutdown()
+        return EXIT_CONFIG
+    code = EXIT_INTERRUPTED
+    try:
+        code = node.run()
+        # give subscribers a moment to take the last messages before the writers go away
+        node.spin_until(time.monotonic() + 0.5)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = EXIT_INTERRUPTED
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,63 @@
+"""Between spm_msgs messages and the plain dataclasses of the core (thin, no logic)."""
+
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from spm_msgs.msg import MachineMeasurement, SystemSnapshot
+
+from spm_sim.measurement import LocalMeasurement, MeasurementSet
+
+NS_PER_S = 1_000_000_000
+
+
+def sim_time(t: float) -> Time:
+    """Simulation time t (s) as a ROS time; exact for the sampling grids we use (ns)."""
+    ns = round(t * NS_PER_S)
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def seconds(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec / NS_PER_S
+
+
+def measurement_messages(meas: MeasurementSet, frame_ids: list[str]) -> list[MachineMeasurement]:
+    stamp = sim_time(meas.t)
+    out = []
+    for j in range(len(meas)):
+        msg = MachineMeasurement()
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_ids[j]
+        msg.machine_index = j + 1
+        msg.bus = int(meas.buses[j])
+        msg.step = meas.step
+        for name in LocalMeasurement.QUANTITIES:
+            setattr(msg, name, float(getattr(meas, name)[j]))
+        out.append(msg)
+    return out
+
+
+def local_measurement(msg: MachineMeasurement) -> LocalMeasurement:
+    return LocalMeasurement(
+        machine_index=msg.machine_index, bus=msg.bus, step=msg.step,
+        t=seconds(msg.header.stamp),
+        **{name: getattr(msg, name) for name in LocalMeasurement.QUANTITIES},
+    )
+
+
+def snapshot_message(snap, u_applied: np.ndarray, machine_buses: np.ndarray) -> SystemSnapshot:
+    """spm_sim.simulator.Snapshot -> SystemSnapshot; u = the input held over the coming step."""
+    msg = SystemSnapshot()
+    msg.header.stamp = sim_time(snap.t)
+    msg.step = snap.step
+    msg.bus_numbers = snap.bus_numbers.astype(np.uint32)
+    msg.machine_buses = machine_buses.astype(np.uint32)
+    for msg_field, value in (("bus_v", snap.bus_v), ("bus_theta", snap.bus_theta),
+                             ("delta", snap.delta), ("omega", snap.omega), ("p_e", snap.p_e),
+                             ("q_e", snap.q_e), ("e_q_prime", snap.e_q_prime),
+                             ("e_d_prime", snap.e_d_prime), ("e_fd", snap.e_fd),
+                             ("u", u_applied)):
+        setattr(msg, msg_field, np.asarray(value, dtype=np.float64))
+    msg.active_event = snap.active_event
+    return msg
+

@@ -1,0 +1,377 @@
+"""Launch a whole run: recorder + one controller process per machine + the simulator.
+
+ros2cli and launch_ros are not on PyPI, so this is the project's launcher (a launch file for
+users who have launch_ros is in launch/). It validates the scenario and parameters before
+starting anything, starts every process on its own ROS domain on loopback, shows the
+handshake and run progress from /grid/status, stops everything cleanly on completion, error or
+Ctrl-C (the MCAP file is always closed), and prints a summary.
+
+    spm_aec run [SCENARIO] [--controller aec|rnc|none] [--composed] [--output FILE.mcap]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+from spm_sim.paths import config_dir
+from spm_sim.runtime.dds import random_domain_id, ros_environment
+from spm_sim.runtime.shm import remove_stale_fastdds_segments
+
+LOG = logging.getLogger("spm_aec.launch")
+PACKAGE = "spm_aec"
+STOP_GRACE_S = 10.0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="spm_aec run", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", nargs="?", default="s2_fault_bus1",
+                   help="scenario file or name under config/scenarios (default: s2_fault_bus1)")
+    p.add_argument("--controller", choices=("aec", "rnc", "none"),
+                   help="controller kind for every machine (default: the scenario's)")
+    p.add_argument("--params", default=None,
+                   help="controllers' ROS parameters file (default: config/controllers.yaml)")
+    p.add_argument("--output", type=Path, default=None,
+                   help="MCAP file to write (default: runs/<scenario>_<kind>_<time>.mcap)")
+    p.add_argument("--no-record", action="store_true", help="run without the recorder")
+    p.add_argument("--composed", action="store_true",
+                   help="all controllers as nodes of one process (fast batch runs)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default=None)
+    p.add_argument("--t-end", type=float, default=None, help="override the scenario horizon, s")
+    p.add_argument("--deadline", type=float, default=None,
+                   help="per-step wall-clock deadline for the commands, s")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random)")
+    p.add_argument("--log-dir", type=Path, default=None,
+                   help="where each process's log goes (default: next to the output)")
+    p.add_argument("--handshake-timeout", type=float, default=None,
+                   help="seconds to wait for every controller to answer step 0")
+    return p
+
+
+@dataclass
+class RunPlan:
+    """Everything decided before a process is started."""
+
+    scenario: object
+    kinds: list[str]
+    params_file: Path
+    machine_params: list[dict[str, float]]
+    output: Path | None
+    log_dir: Path
+    domain_id: int
+    composed: bool
+    sim_overrides: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def kind_label(self) -> str:
+        kinds = sorted(set(self.kinds))
+        return kinds[0] if len(kinds) == 1 else "mixed"
+
+
+def make_plan(args: argparse.Namespace) -> RunPlan:
+    """Validate inputs (raises ValueError with a clear message) and decide the run."""
+    from aec_node.controllers import LocalMachineParams
+    from aec_node.settings import load_parameters_file
+    from spm_sim.case import load_case
+    from spm_sim.dynamics import load_dynamics
+    from spm_sim.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    params_file = Path(args.params) if args.params else config_dir() / "controllers.yaml"
+    if not params_file.is_file():
+        raise ValueError(f"{params_file}: no such parameters file")
+    try:
+        load_parameters_file(params_file)
+    except Exception as exc:  # yaml errors, unknown keys, bad values: all are input errors
+        raise ValueError(f"{params_file}: {exc}") from exc
+    data = load_dynamics(scenario.dynamics, load_case(scenario.case))
+    n = len(data)
+    kinds = [args.controller or scenario.controller_kind(j) for j in range(n)]
+    machine_params = [LocalMachineParams.from_object(data.params(j)).to_dict() for j in range(n)]
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    label = args.controller or ("mixed" if len(set(kinds)) > 1 else kinds[0])
+    output = None if args.no_record else (
+        args.output or Path("runs") / f"{scenario.name}_{label}_{stamp}.mcap")
+    log_dir = args.log_dir or (output.with_suffix(".logs") if output else
+                                Path("runs") / f"{scenario.name}_{label}_{stamp}.logs")
+    overrides: dict[str, object] = {}
+    for key, value in (("mode", args.mode), ("t_end", args.t_end), ("deadline_s", args.deadline),
+                       ("handshake_timeout_s", args.handshake_timeout)):
+        if value is not None:
+            overrides[key] = value
+    domain = args.domain_id if args.domain_id is not None else random_domain_id()
+    return RunPlan(scenario, kinds, params_file, machine_params, output, log_dir, domain,
+                   args.composed, overrides)
+
+
+def executable(name: str) -> list[str]:
+    """The command `ros2 run spm_aec NAME` would run (ament index), else python -m."""
+    try:
+        from ament_index_python.packages import get_package_prefix
+
+        path = Path(get_package_prefix(PACKAGE)) / "lib" / PACKAGE / name
+        if path.is_file() and os.access(path, os.X_OK):
+            return [str(path)]
+    except (ImportError, LookupError, ValueError):
+        pass
+    raise FileNotFoundError(f"executable {name} of {PACKAGE} not found through the ament "
+                            "index: run ./spm setup (or source your workspace)")
+
+
+def ros_param(name: str, value: object) -> list[str]:
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, float):
+        text = repr(value)
+    else:
+        text = str(value)
+    return ["-p", f"{name}:={text}"]
+
+
+def controller_args(plan: RunPlan, j: int) -> list[str]:
+    """ROS arguments of machine j's (1-based) controller."""
+    from spm_sim import topics
+
+    args = ["--ros-args", "-r", f"__ns:={topics.machine_namespace(j)}", "-r", "__node:=controller",
+            "--params-file", str(plan.params_file)]
+    args += ros_param("machine_index", j) + ros_param("n_machines", len(plan.kinds))
+    args += ros_param("kind", plan.kinds[j - 1])
+    args += ros_param("dt_control", float(plan.scenario.dt_control))
+    args += ros_param("use_sim_time", True)
+    for name, value in plan.machine_params[j - 1].items():
+        args += ros_param(f"machine.{name}", float(value))
+    return args
+
+
+def composed_args(plan: RunPlan) -> list[str]:
+    kinds = sorted(set(plan.kinds))
+    if len(kinds) != 1:
+        raise ValueError("composed mode needs one controller kind for all machines")
+    args = ["--ros-args", "-r", "__node:=controllers", "--params-file", str(plan.params_file)]
+    args += ["-p", f"machines:=[{','.join(str(j) for j in range(1, len(plan.kinds) + 1))}]"]
+    args += ros_param("kind", kinds[0]) + ros_param("n_machines", len(plan.kinds))
+    args += ros_param("dt_control", float(plan.scenario.dt_control))
+    args += ros_param("use_sim_time", True)
+    args += ros_param("case", str(plan.scenario.case))
+    args += ros_param("dynamics", str(plan.scenario.dynamics))
+    return args
+
+
+def simulator_args(plan: RunPlan) -> list[str]:
+    args = ["--ros-args"] + ros_param("scenario", str(plan.scenario.source))
+    for name, value in plan.sim_overrides.items():
+        args += ros_param(name, value)
+    return args
+
+
+def recorder_args(plan: RunPlan) -> list[str]:
+    args = ["--ros-args"] + ros_param("output", str(plan.output))
+    args += ros_param("scenario", str(plan.scenario.source))
+    args += ros_param("controller_kind", plan.kind_label)
+    args += ros_param("parameters_file", str(plan.params_file))
+    args += ros_param("n_machines", len(plan.kinds))
+    return args
+
+
+class ProcessSet:
+    """Child processes, each in its own process group, logs to files; ended by pid."""
+
+    def __init__(self, env: dict[str, str], log_dir: Path) -> None:
+        self.env = env
+        self.log_dir = log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+        log_dir.mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
+        log = (self.log_dir / f"{name}.log").open("w")
+        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+        log.close()
+        self.procs[name] = proc
+        return proc
+
+    def running(self, prefix: str = "") -> list[str]:
+        return [n for n, p in self.procs.items() if n.startswith(prefix) and p.poll() is None]
+
+    def stop(self, names: list[str], grace: float = STOP_GRACE_S) -> None:
+        """SIGINT (orderly shutdown), then SIGKILL after the grace period."""
+        for name in names:
+            self._signal(name, signal.SIGINT)
+        deadline = time.monotonic() + grace
+        for name in names:
+            proc = self.procs[name]
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                LOG.warning("%s did not stop in %.0f s: killing it", name, grace)
+                self._signal(name, signal.SIGKILL)
+                proc.wait()
+
+    def _signal(self, name: str, sig: int) -> None:
+        proc = self.procs[name]
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+
+class Progress:
+    """Shows the handshake and run progress from /grid/status (one line, updated)."""
+
+    def __init__(self, stream=sys.stderr) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.last = None
+        self.last_print = 0.0
+        self.final = None
+        self.running_since: float | None = None
+
+    def update(self, status) -> None:
+        self.last = status
+        if status.state == 1 and self.running_since is None:
+            self.running_since = time.monotonic()
+        if status.state >= 2:
+            self.final = status
+        now = time.monotonic()
+        if now - self.last_print < (0.2 if self.tty else 5.0) and status.state < 2:
+            return
+        self.last_print = now
+        if status.state == 0:
+            text = f"handshake: {status.machines_ready}/{status.machines_total} controllers ready"
+        else:
+            t = status.header.stamp.sec + status.header.stamp.nanosec * 1e-9
+            text = (f"step {status.step}  t={t:.2f} s  real-time factor "
+                    f"{status.real_time_factor:.2f}  missed {status.missed_deadlines}")
+        if self.tty:
+            self.stream.write("\r" + text.ljust(78))
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.tty and self.last is not None:
+            self.stream.write("\n")
+
+
+def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str]) -> tuple[int, Progress]:
+    """Follow the run until the simulator exits; returns its exit code."""
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                           "RMW_IMPLEMENTATION") if k in env})
+    if "FASTDDS_DEFAULT_PROFILES_FILE" in env:
+        os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"]
+    import rclpy
+    from rclpy.node import Node
+    from spm_msgs.msg import SimulatorStatus
+
+    from spm_sim import topics
+    from spm_sim.runtime.qos import STATUS_QOS
+
+    progress = Progress()
+    rclpy.init(args=["--ros-args", "--disable-stdout-logs"], signal_handler_options=None)
+    node = Node("launcher")
+    node.create_subscription(SimulatorStatus, topics.STATUS, progress.update, STATUS_QOS)
+    sim = procs.procs["simulator"]
+    reported_dead: set[str] = set()
+    try:
+        while sim.poll() is None:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            for name, proc in procs.procs.items():
+                if name.startswith("controller") and proc.poll() is not None \
+                        and name not in reported_dead:
+                    reported_dead.add(name)
+                    LOG.warning("%s exited (code %s) during the run", name, proc.returncode)
+        deadline = time.monotonic() + 1.0  # the last status messages
+        while time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    finally:
+        progress.done()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return sim.returncode, progress
+
+
+def summarize(plan: RunPlan, code: int, progress: Progress, wall: float, startup: float) -> str:
+    final = progress.final or progress.last
+    lines = [f"scenario {plan.scenario.name}, controllers {plan.kind_label} "
+             f"({'composed' if plan.composed else f'{len(plan.kinds)} processes'}), "
+             f"ROS_DOMAIN_ID {plan.domain_id}"]
+    outcome = {0: "completed", 3: "DIVERGED", 4: "handshake failed", 130: "interrupted"}
+    lines.append(f"outcome: {outcome.get(code, f'simulator exit code {code}')}")
+    if final is not None:
+        t = final.header.stamp.sec + final.header.stamp.nanosec * 1e-9
+        lines.append(f"steps {final.step}, simulated {t:.3f} s, missed deadlines "
+                     f"{final.missed_deadlines}, real-time factor {final.real_time_factor:.2f}")
+        if final.message:
+            lines.append(f"message: {final.message}")
+    lines.append(f"start-up to run {startup:.1f} s, wall time {wall:.1f} s")
+    if plan.output:
+        lines.append(f"output: {plan.output}")
+    lines.append(f"logs: {plan.log_dir}")
+    return "\n".join(lines)
+
+
+def launch(plan: RunPlan) -> int:
+    env = ros_environment(plan.domain_id, many_participants=True)
+    env["PYTHONUNBUFFERED"] = "1"
+    procs = ProcessSet(env, plan.log_dir)
+    t_start = time.monotonic()
+    interrupted = False
+    code = 1
+    progress = Progress()
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        if plan.output:
+            procs.start("recorder", executable("recorder") + recorder_args(plan))
+        if plan.composed:
+            procs.start("controllers", executable("controller_composed") + composed_args(plan))
+        else:
+            for j in range(1, len(plan.kinds) + 1):
+                procs.start(f"controller_{j:02d}", executable("controller")
+                            + controller_args(plan, j))
+        procs.start("simulator", executable("simulator") + simulator_args(plan))
+        LOG.info("started %d processes on ROS_DOMAIN_ID %d; logs in %s",
+                 len(procs.procs), plan.domain_id, plan.log_dir)
+        code, progress = watch(plan, procs, env)
+    except KeyboardInterrupt:
+        interrupted = True
+        LOG.warning("interrupted: stopping every process")
+        code = 130
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the stop
+        procs.stop(procs.running("simulator"))
+        procs.stop(procs.running("controller"))
+        time.sleep(0.5)  # let the recorder take the last messages
+        procs.stop(procs.running("recorder"))
+        remove_stale_fastdds_segments()
+        signal.signal(signal.SIGINT, previous)
+    wall = time.monotonic() - t_start
+    startup = (progress.running_since or time.monotonic()) - t_start
+    print(summarize(plan, code, progress, wall, startup), flush=True)
+    if interrupted:
+        return 130
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="[launch] %(message)s")
+    args = build_parser().parse_args(argv)
+    try:
+        plan = make_plan(args)
+    except (ValueError, FileNotFoundError) as exc:
+        LOG.error("%s", exc)
+        return 2
+    return launch(plan)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

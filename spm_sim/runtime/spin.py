@@ -1,0 +1,39 @@
+"""Executors: rclpy's EventsExecutor, spun in short slices.
+
+EventsExecutor is 2-3x faster than the SingleThreadedExecutor for this traffic
+(environment-facts.md) but its spin() ignores SIGINT in Kilted; spinning in slices with
+spin_once exits cleanly on Ctrl-C / SIGTERM (rclpy's signal handlers shut the context down).
+"""
+
+from __future__ import annotations
+
+import signal
+from collections.abc import Iterable
+
+import rclpy
+from rclpy.executors import Executor
+from rclpy.node import Node
+
+SLICE_S = 0.1
+
+
+def make_executor() -> Executor:
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:  # older rclpy
+        return rclpy.executors.SingleThreadedExecutor()
+    return EventsExecutor()
+
+
+def install_sigterm_as_shutdown() -> None:
+    """SIGTERM ends the process like Ctrl-C does (orderly shutdown, files closed)."""
+    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+
+
+def spin_until_shutdown(nodes: Iterable[Node], executor: Executor | None = None) -> None:
+    install_sigterm_as_shutdown()
+    executor = executor or make_executor()
+    for node in nodes:
+        executor.add_node(node)
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=SLICE_S)
