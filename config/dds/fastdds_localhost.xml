@@ -2,17 +2,15 @@
 <!--
   Fast DDS profile for running the whole system (1 simulator + 54 controllers + recorder) on one
   host. ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST caps the unicast peer probe at 32 participants
-  (environment-facts.md), so some of 56 never match. Here: shared memory for data, UDPv4 bound
-  to the loopback interface, no multicast, unicast discovery on 127.0.0.1 probing enough
-  participant ports. Use with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (spm_sim.runtime.dds).
+  (environment-facts.md), so some of 56 never match. Here: UDPv4 bound to the loopback
+  interface only, no multicast, unicast discovery on 127.0.0.1 probing enough participant
+  ports. No shared-memory transport: it was measured within ~20% of UDP for this traffic, and
+  a killed process would leave its segments in /dev/shm. Use with
+  ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (spm_sim.runtime.dds).
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
     <transport_descriptors>
-      <transport_descriptor>
-        <transport_id>spm_shm</transport_id>
-        <type>SHM</type>
-      </transport_descriptor>
       <transport_descriptor>
         <transport_id>spm_udp_loopback</transport_id>
         <type>UDPv4</type>
@@ -26,7 +24,6 @@
       <rtps>
         <useBuiltinTransports>false</useBuiltinTransports>
         <userTransports>
-          <transport_id>spm_shm</transport_id>
           <transport_id>spm_udp_loopback</transport_id>
         </userTransports>
         <builtin>

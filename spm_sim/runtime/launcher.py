@@ -28,7 +28,7 @@ from spm_sim.runtime.shm import remove_stale_fastdds_segments
 
 LOG = logging.getLogger("spm_aec.launch")
 PACKAGE = "spm_aec"
-STOP_GRACE_S = 10.0
+STOP_GRACE_S = 20.0  # 54 processes shutting down at once on 2 cores
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -80,23 +80,25 @@ class RunPlan:
 def make_plan(args: argparse.Namespace) -> RunPlan:
     """Validate inputs (raises ValueError with a clear message) and decide the run."""
     from aec_node.controllers import LocalMachineParams
+    from aec_node.offline import node_name
     from aec_node.settings import load_parameters_file
-    from spm_sim.case import load_case
-    from spm_sim.dynamics import load_dynamics
     from spm_sim.scenario import load_scenario
+    from spm_sim.simulator import Simulator
 
     scenario = load_scenario(args.scenario)
     params_file = Path(args.params) if args.params else config_dir() / "controllers.yaml"
     if not params_file.is_file():
         raise ValueError(f"{params_file}: no such parameters file")
+    sim = Simulator(scenario)  # the whole initialization: a scenario that cannot start fails here
+    n = sim.n_machines
     try:
-        load_parameters_file(params_file)
+        for j in range(n):
+            load_parameters_file(params_file, node_name=node_name(j + 1))
     except Exception as exc:  # yaml errors, unknown keys, bad values: all are input errors
         raise ValueError(f"{params_file}: {exc}") from exc
-    data = load_dynamics(scenario.dynamics, load_case(scenario.case))
-    n = len(data)
     kinds = [args.controller or scenario.controller_kind(j) for j in range(n)]
-    machine_params = [LocalMachineParams.from_object(data.params(j)).to_dict() for j in range(n)]
+    machine_params = [LocalMachineParams.from_object(sim.machine_params(j)).to_dict()
+                      for j in range(n)]
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     label = args.controller or ("mixed" if len(set(kinds)) > 1 else kinds[0])
     output = None if args.no_record else (
@@ -271,13 +273,16 @@ def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str]) -> tuple[int, P
         os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"]
     import rclpy
     from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
     from spm_msgs.msg import SimulatorStatus
 
     from spm_sim import topics
     from spm_sim.runtime.qos import STATUS_QOS
 
     progress = Progress()
-    rclpy.init(args=["--ros-args", "--disable-stdout-logs"], signal_handler_options=None)
+    # Ctrl-C must reach launch() as KeyboardInterrupt, so rclpy installs no handler here
+    rclpy.init(args=["--ros-args", "--disable-stdout-logs"],
+               signal_handler_options=SignalHandlerOptions.NO)
     node = Node("launcher")
     node.create_subscription(SimulatorStatus, topics.STATUS, progress.update, STATUS_QOS)
     sim = procs.procs["simulator"]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 LOG = logging.getLogger(__name__)
 SHM_DIR = Path("/dev/shm")
-PREFIXES = ("fastrtps_", "fast_datasharing_")
+PREFIXES = ("fastdds_", "fastrtps_", "fast_datasharing_")  # Fast DDS 3.x, 2.x
 LOCK_SUFFIX = "_el"
 
 

@@ -1,0 +1,273 @@
+"""Controller tunables with their defaults: the one place for controller parameter defaults.
+
+The ROS node declares one ROS parameter per leaf (dotted names, e.g. ``aec.c1``) from
+:func:`flatten_settings`; offline runs and tests build :class:`ControllerSettings` from a
+nested or dotted dict with :func:`settings_from_dict`. ``config/controllers.yaml`` holds the
+values used for the paper's runs. Why each default is what it is: docs/controllers.md.
+All quantities per unit on the system base, ω in rad/s (deviation), angles in rad, time in s.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+LOG = logging.getLogger(__name__)
+
+KINDS = ("aec", "rnc", "none")
+E_Q_SOURCES = ("measured", "algebraic")
+EQUILIBRIUM_SOURCES = ("first_sample", "explicit", "given")
+INITIAL_ESTIMATES = ("zero", "nominal", "given")
+ON_REJECT = ("hold", "zero")
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Where E'_q (and E'_d, I_d, I_q) come from."""
+
+    # "measured": the plant's E'_q in the measurement (ideal estimator);
+    # "algebraic": solved from P_e, Q_e, V_t, δ̃ with the nominal x'_d, x'_q (eq. 1 inverted).
+    source: str = "measured"
+    # Below this V_t the currents (P, Q)/V_t are meaningless (bolted fault at the terminal).
+    v_t_min: float = 1.0e-3
+
+
+@dataclass(frozen=True)
+class InputGuardSettings:
+    """Ranges outside which a measurement is rejected (never reaches a controller's state)."""
+
+    v_t_max: float = 2.0  # V_t must be in (0, v_t_max]
+    omega_max: float = 50.0  # |ω| in rad/s (~13% of ω_s: far beyond any synchronous swing)
+    delta_rel_max: float = math.pi  # |δ̃| in rad
+    power_max: float = 100.0  # |P_e|, |Q_e| in pu (10 GW on 100 MVA)
+    e_q_prime_max: float = 5.0  # |E'_q| in pu
+    on_reject: str = "hold"  # "hold": last valid u (STATUS_HELD); "zero": u = 0 (STATUS_ZERO)
+
+
+@dataclass(frozen=True)
+class EquilibriumSettings:
+    """The pre-disturbance steady state the controllers regulate to."""
+
+    # "first_sample": captured from the first valid measurement (step 0 is the power-flow
+    # equilibrium in the lockstep); "explicit": only capture_equilibrium() sets it (NOT_READY
+    # until then); "given": the values below.
+    source: str = "first_sample"
+    v_t: float = math.nan
+    delta_rel: float = math.nan
+    p_e: float = math.nan
+    q_e: float = math.nan
+    e_q_prime: float = math.nan  # may stay NaN when the estimator source is "algebraic"
+
+
+@dataclass(frozen=True)
+class AecSettings:
+    """Tunables of the paper's AEC (eq. 17, Remark 5)."""
+
+    c1: float = 1.0  # gain on Ẽ_q, u per pu of E'_q deviation
+    mu1: float = 0.1  # Lemma-1 smoothing of the λ1 (dV_t/dt) robustifying term, 0 < μ1 < 1
+    mu2: float = 0.1  # Lemma-1 smoothing of the λ2 (dθ/dt) term, 0 < μ2 < 1
+    # Adaptation gain of each law dϑ̂_k/dt = γ_k Ẽ_q Y_k; 1 = the paper (eq. 17).
+    gains: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)
+    # "zero" (no prior knowledge, as the paper claims), "nominal" (ϑ1*..ϑ3* from the nominal
+    # parameters, ϑ4 = ϑ5 = 0: λ1, λ2 are unknown) or "given" (theta0 below).
+    initial_estimates: str = "zero"
+    theta0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    u_max: float = 0.1  # |u| ≤ u_max, pu; 0 or inf = no limit
+    leakage: float = 0.0  # σ of σ-modification, 1/s: -σ(ϑ̂ - ϑ̂(0)); 0 = the paper
+    projection_radius: float = 0.0  # keep ‖ϑ̂ - ϑ̂(0)‖ ≤ r; 0 = off (the paper)
+
+
+@dataclass(frozen=True)
+class RncSettings:
+    """Tunables of the RNM baseline (direct feedback linearization, see aec_node/rnc.py)."""
+
+    # Outer loop on the linearized (ω, ΔP_e) pair, by pole placement per machine from its own
+    # H and T'_d0: natural frequency (rad/s) and damping ratio of the closed-loop pair.
+    omega_n: float = 6.0
+    zeta: float = 0.7
+    k_delta: float = 0.0  # optional feedback on Δδ̃ (pu power per rad); 0 = not used
+    i_q_min: float = 0.1  # |I_q| floor of the 1/I_q division (condensers have I_q ≈ 0), pu
+    # u = output_gain (E_f - E_f0): 1 when u is an E_fd offset (direct_efd); at the AVR
+    # summing junction the exciter multiplies u by its own gain, which this can undo.
+    output_gain: float = 1.0
+    u_max: float = 0.1  # |u| ≤ u_max, pu; 0 or inf = no limit
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    kind: str = "aec"
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
+    guard: InputGuardSettings = field(default_factory=InputGuardSettings)
+    equilibrium: EquilibriumSettings = field(default_factory=EquilibriumSettings)
+    aec: AecSettings = field(default_factory=AecSettings)
+    rnc: RncSettings = field(default_factory=RncSettings)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
+
+
+def _check(condition: bool, message: str) -> None:
+    if not condition:
+        raise ValueError(f"controller settings: {message}")
+
+
+def _positive(value: float) -> bool:
+    return math.isfinite(value) and value > 0.0
+
+
+def validate_settings(s: ControllerSettings) -> None:
+    """Clear errors for values the controllers cannot work with."""
+    _check(s.kind in KINDS, f"kind '{s.kind}' not in {KINDS}")
+    _check(s.estimator.source in E_Q_SOURCES,
+           f"estimator.source '{s.estimator.source}' not in {E_Q_SOURCES}")
+    _check(s.estimator.v_t_min >= 0.0, "estimator.v_t_min must be >= 0")
+    g = s.guard
+    for name in ("v_t_max", "omega_max", "delta_rel_max", "power_max", "e_q_prime_max"):
+        _check(getattr(g, name) > 0.0, f"guard.{name} must be > 0")
+    _check(g.on_reject in ON_REJECT, f"guard.on_reject '{g.on_reject}' not in {ON_REJECT}")
+    eq = s.equilibrium
+    _check(eq.source in EQUILIBRIUM_SOURCES,
+           f"equilibrium.source '{eq.source}' not in {EQUILIBRIUM_SOURCES}")
+    if eq.source == "given":
+        for name in ("v_t", "delta_rel", "p_e", "q_e"):
+            _check(math.isfinite(getattr(eq, name)),
+                   f"equilibrium.{name} must be given when equilibrium.source is 'given'")
+        _check(s.estimator.source == "algebraic" or math.isfinite(eq.e_q_prime),
+               "equilibrium.e_q_prime must be given with estimator.source 'measured'")
+    a = s.aec
+    _check(_positive(a.c1), "aec.c1 must be > 0 (Remark 5)")
+    for name in ("mu1", "mu2"):
+        _check(_positive(getattr(a, name)), f"aec.{name} must be > 0 (Remark 5)")
+        if getattr(a, name) >= 1.0:
+            LOG.warning("aec.%s = %g: the paper asks for a small constant < 1", name,
+                        getattr(a, name))
+    _check(len(a.gains) == 5 and all(x >= 0.0 and math.isfinite(x) for x in a.gains),
+           "aec.gains must be 5 finite values >= 0")
+    _check(a.initial_estimates in INITIAL_ESTIMATES,
+           f"aec.initial_estimates '{a.initial_estimates}' not in {INITIAL_ESTIMATES}")
+    _check(len(a.theta0) == 5 and all(math.isfinite(x) for x in a.theta0),
+           "aec.theta0 must be 5 finite values")
+    _check(a.u_max >= 0.0, "aec.u_max must be >= 0 (0 = no limit)")
+    _check(a.leakage >= 0.0 and math.isfinite(a.leakage), "aec.leakage must be >= 0")
+    _check(a.projection_radius >= 0.0, "aec.projection_radius must be >= 0 (0 = off)")
+    r = s.rnc
+    _check(_positive(r.omega_n), "rnc.omega_n must be > 0")
+    _check(_positive(r.zeta), "rnc.zeta must be > 0")
+    _check(r.k_delta >= 0.0, "rnc.k_delta must be >= 0")
+    _check(_positive(r.i_q_min), "rnc.i_q_min must be > 0")
+    _check(_positive(r.output_gain), "rnc.output_gain must be > 0")
+    _check(r.u_max >= 0.0, "rnc.u_max must be >= 0 (0 = no limit)")
+
+
+_GROUPS = {
+    "estimator": EstimatorSettings,
+    "guard": InputGuardSettings,
+    "equilibrium": EquilibriumSettings,
+    "aec": AecSettings,
+    "rnc": RncSettings,
+}
+
+
+def _nest_dotted(values: dict[str, Any]) -> dict[str, Any]:
+    """{'aec.c1': 2} -> {'aec': {'c1': 2}}; nested input passes through (merged)."""
+    nested: dict[str, Any] = {}
+    for key, value in values.items():
+        head, _, rest = str(key).partition(".")
+        if rest:
+            nested.setdefault(head, {})
+            if not isinstance(nested[head], dict):
+                raise ValueError(f"controller settings: '{head}' is both a value and a group")
+            nested[head].update(_nest_dotted({rest: value}))
+        elif isinstance(value, dict) and head in nested:
+            nested[head].update(_nest_dotted(value))
+        else:
+            nested[head] = _nest_dotted(value) if isinstance(value, dict) else value
+    return nested
+
+
+def _coerce(name: str, default: Any, value: Any) -> Any:
+    """Value of the default's type (ROS gives lists for arrays, ints for whole doubles)."""
+    if isinstance(default, tuple):
+        return tuple(float(x) for x in value)
+    if isinstance(default, float):
+        if value is None:  # YAML null: unset (NaN is the "not given" marker)
+            return math.nan
+        return float(value)
+    if isinstance(default, str):
+        return str(value)
+    raise ValueError(f"controller settings: cannot set '{name}'")
+
+
+def _group_from_dict(cls: type, prefix: str, values: dict[str, Any]) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(f"controller settings: unknown key(s) {[prefix + k for k in unknown]}"
+                         f"; known: {sorted(prefix + k for k in known)}")
+    default = cls()
+    return replace(default, **{k: _coerce(prefix + k, getattr(default, k), v)
+                               for k, v in values.items()})
+
+
+def settings_from_dict(values: dict[str, Any] | ControllerSettings | None) -> ControllerSettings:
+    """Settings from a nested dict ({'aec': {'c1': 2}}) or dotted keys ({'aec.c1': 2}).
+
+    Missing keys keep their defaults; unknown keys are an error (typos must not pass silently).
+    """
+    if values is None:
+        return ControllerSettings()
+    if isinstance(values, ControllerSettings):
+        return values
+    nested = _nest_dotted(dict(values))
+    groups = {}
+    for name, cls in _GROUPS.items():
+        group = nested.pop(name, {}) or {}
+        if not isinstance(group, dict):
+            raise ValueError(f"controller settings: '{name}' must be a mapping")
+        groups[name] = _group_from_dict(cls, f"{name}.", group)
+    kind = str(nested.pop("kind", ControllerSettings.kind))
+    if nested:
+        raise ValueError(f"controller settings: unknown key(s) {sorted(nested)}")
+    return ControllerSettings(kind=kind, **groups)
+
+
+def flatten_settings(settings: ControllerSettings | None = None) -> dict[str, Any]:
+    """Dotted name -> value (lists for tuples), e.g. for declaring ROS parameters."""
+    settings = settings or ControllerSettings()
+    flat: dict[str, Any] = {"kind": settings.kind}
+    for name in _GROUPS:
+        group = getattr(settings, name)
+        assert is_dataclass(group)
+        for key, value in asdict(group).items():
+            flat[f"{name}.{key}"] = list(value) if isinstance(value, tuple) else value
+    return flat
+
+
+def load_parameters_file(path: str | Path, node_name: str = "/**") -> ControllerSettings:
+    """Settings from a ROS 2 parameters file (``<node>: ros__parameters: {...}``).
+
+    Values under ``/**`` apply to every node; values under ``node_name`` override them.
+    """
+    document = yaml.safe_load(Path(path).read_text()) or {}
+    merged: dict[str, Any] = {}
+    for key in ("/**", node_name):
+        section = document.get(key, {}) or {}
+        params = section.get("ros__parameters", {}) or {}
+        merged.update(_flatten_nested(params))
+    return settings_from_dict(merged)
+
+
+def _flatten_nested(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in values.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten_nested(value, name + "."))
+        else:
+            flat[name] = value
+    return flat

@@ -1,0 +1,184 @@
+"""Machine and exciter dynamic data (config/<name>.yaml), converted to the system base once.
+
+File layout (see config/case118_dynamics.yaml):
+  machine_types: {name: {xd, xq, xd_p, xq_p, Td0_p, Tq0_p, H, [D]}}   machine base
+  exciter_sets:  {DC1C|AC4C: {set_name: {IEEE 421.5 parameter names: value}}}
+  units: [{gen: row, bus, mva, [type], xd, xq, xd_p, xq_p, Td0_p, Tq0_p, H, D,
+           exciter: DC1C|AC4C|none, exciter_set: name}]
+Values given on a unit override those of its `type`. Reactances in pu and H (MW*s/MVA), D
+(pu/pu) on the unit's `mva` base; time constants in s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from spm_sim.case import CONFIG_DIR, Case
+from spm_sim.units import machine_to_system_impedance, machine_to_system_inertia
+
+MACHINE_KEYS = ("xd", "xq", "xd_p", "xq_p", "Td0_p", "Tq0_p", "H", "D")
+UNIT_KEYS = {"gen", "bus", "mva", "type", "exciter", "exciter_set", *MACHINE_KEYS}
+EXCITER_KINDS = ("DC1C", "AC4C", "none")
+
+
+class DynamicsError(ValueError):
+    """Dynamic data that cannot be used (names the file and the unit)."""
+
+
+@dataclass(frozen=True)
+class MachineParams:
+    """One machine's nominal parameters on the system base (what a local controller knows)."""
+
+    x_d: float
+    x_q: float
+    x_d_p: float
+    x_q_p: float
+    T_d0_p: float
+    T_q0_p: float
+    H: float
+    D: float
+    bus: int
+    mva: float = 100.0
+
+
+@dataclass
+class MachineData:
+    """All machines' data on the system base, arrays in generator-table order."""
+
+    gen_rows: np.ndarray
+    bus: np.ndarray  # case bus numbers
+    mva: np.ndarray
+    xd: np.ndarray
+    xq: np.ndarray
+    xd_p: np.ndarray
+    xq_p: np.ndarray
+    Td0_p: np.ndarray
+    Tq0_p: np.ndarray
+    H: np.ndarray
+    D: np.ndarray
+    exciter: list[str]
+    exciter_params: list[dict[str, float]]
+    unit_type: list[str]
+    source: Path | None = None
+
+    def __len__(self) -> int:
+        return len(self.bus)
+
+    def params(self, j: int) -> MachineParams:
+        return MachineParams(
+            x_d=float(self.xd[j]), x_q=float(self.xq[j]), x_d_p=float(self.xd_p[j]),
+            x_q_p=float(self.xq_p[j]), T_d0_p=float(self.Td0_p[j]),
+            T_q0_p=float(self.Tq0_p[j]), H=float(self.H[j]), D=float(self.D[j]),
+            bus=int(self.bus[j]), mva=float(self.mva[j]))
+
+
+def resolve_dynamics_path(name: str | Path) -> Path:
+    p = Path(name)
+    if p.is_file():
+        return p
+    for cand in (CONFIG_DIR / f"{name}.yaml", CONFIG_DIR / str(name)):
+        if cand.is_file():
+            return cand
+    raise DynamicsError(f"dynamics '{name}': no such file (looked at {p}, "
+                        f"{CONFIG_DIR / f'{name}.yaml'})")
+
+
+def _unit_values(path: Path, i: int, unit: dict, types: dict) -> dict:
+    where = f"{path}: units[{i}]"
+    if not isinstance(unit, dict):
+        raise DynamicsError(f"{where}: expected a mapping, got {type(unit).__name__}")
+    unknown = set(unit) - UNIT_KEYS
+    if unknown:
+        raise DynamicsError(f"{where}: unknown key(s) {sorted(unknown)}; allowed "
+                            f"{sorted(UNIT_KEYS)}")
+    vals: dict = {}
+    if "type" in unit:
+        if unit["type"] not in types:
+            raise DynamicsError(f"{where}: type '{unit['type']}' not in machine_types "
+                                f"{sorted(types)}")
+        vals.update(types[unit["type"]])
+    vals.update(unit)
+    vals.setdefault("D", 0.0)
+    vals.setdefault("exciter", "none")
+    for key in ("gen", "mva", *MACHINE_KEYS):
+        if key not in vals:
+            raise DynamicsError(f"{where}: missing '{key}'")
+        if not isinstance(vals[key], int | float) or isinstance(vals[key], bool):
+            raise DynamicsError(f"{where}: '{key}' must be a number, got {vals[key]!r}")
+    for key in ("mva", "xd", "xq", "xd_p", "xq_p", "Td0_p", "Tq0_p", "H"):
+        if vals[key] <= 0:
+            raise DynamicsError(f"{where}: '{key}' must be > 0, got {vals[key]}")
+    if not (vals["xd_p"] < vals["xd"] and vals["xq_p"] <= vals["xq"]):
+        raise DynamicsError(f"{where}: need xd_p < xd and xq_p <= xq")
+    if vals["exciter"] not in EXCITER_KINDS:
+        raise DynamicsError(f"{where}: exciter '{vals['exciter']}' not one of {EXCITER_KINDS}")
+    return vals
+
+
+def load_dynamics(name: str | Path, case: Case) -> MachineData:
+    """Read a dynamics file for `case` and convert it to the system base."""
+    path = resolve_dynamics_path(name)
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise DynamicsError(f"{path}: not valid YAML ({exc})") from exc
+    types = doc.get("machine_types", {}) or {}
+    sets = doc.get("exciter_sets", {}) or {}
+    units = doc.get("units")
+    if not isinstance(units, list) or not units:
+        raise DynamicsError(f"{path}: 'units' must be a non-empty list")
+    rows = [_unit_values(path, i, u, types) for i, u in enumerate(units)]
+    by_gen = {int(r["gen"]): r for r in rows}
+    if len(by_gen) != len(rows):
+        raise DynamicsError(f"{path}: a generator row appears twice in units")
+    online = np.flatnonzero(case.gen["GEN_STATUS"] > 0)
+    missing = sorted(set(online.tolist()) - set(by_gen))
+    if missing:
+        raise DynamicsError(f"{path}: no unit data for generator rows {missing} of case "
+                            f"{case.name}")
+    extra = sorted(set(by_gen) - set(range(case.n_gen)))
+    if extra:
+        raise DynamicsError(f"{path}: units name generator rows {extra} not in case {case.name}")
+    ordered = [by_gen[int(g)] for g in online]
+    for r in ordered:
+        bus = int(case.gen["GEN_BUS"][int(r["gen"])])
+        if "bus" in r and int(r["bus"]) != bus:
+            raise DynamicsError(f"{path}: unit gen {r['gen']} says bus {r['bus']} but the case "
+                                f"puts it at bus {bus}")
+    exc_params = []
+    for r in ordered:
+        if r["exciter"] == "none":
+            exc_params.append({})
+            continue
+        set_name = r.get("exciter_set")
+        kind_sets = sets.get(r["exciter"], {}) or {}
+        if set_name not in kind_sets:
+            raise DynamicsError(f"{path}: unit gen {r['gen']}: exciter_set '{set_name}' not in "
+                                f"exciter_sets.{r['exciter']} {sorted(kind_sets)}")
+        exc_params.append({k: float(v) for k, v in kind_sets[set_name].items()})
+
+    mva = np.array([float(r["mva"]) for r in ordered])
+
+    def col(key: str) -> np.ndarray:
+        return np.array([float(r[key]) for r in ordered])
+
+    def imp(key: str) -> np.ndarray:
+        return machine_to_system_impedance(col(key), mva)
+
+    return MachineData(
+        gen_rows=online.copy(),
+        bus=case.gen["GEN_BUS"][online].astype(int),
+        mva=mva,
+        xd=imp("xd"), xq=imp("xq"), xd_p=imp("xd_p"), xq_p=imp("xq_p"),
+        Td0_p=col("Td0_p"), Tq0_p=col("Tq0_p"),
+        H=machine_to_system_inertia(col("H"), mva),
+        D=machine_to_system_inertia(col("D"), mva),  # power/speed scales like H
+        exciter=[str(r["exciter"]) for r in ordered],
+        exciter_params=exc_params,
+        unit_type=[str(r.get("type", "")) for r in ordered],
+        source=path,
+    )

@@ -1,0 +1,290 @@
+"""Scenario files (config/scenarios/*.yaml): schema, loader and validator.
+
+Schema (docs/design.md), every error names the file, the key and what is expected:
+  name: str                      (required)
+  case: str                      config/<case>/ or a directory (relative to the file allowed)
+  dynamics: str                  config/<dynamics>.yaml or a file path
+  machine_model: two_axis | classical                      (default two_axis)
+  exciter_input: avr_summing | direct_efd | none           (default avr_summing)
+  load_model: {kind: impedance} | {kind: zip, p_z, p_i, p_p, q_z, q_i, q_p, [v_low]}
+  h: float > 0                   integration step, s
+  dt_control: float              controller period, s, an integer multiple of h
+  t_end: float > 0               horizon, s (a multiple of dt_control)
+  controllers: {default: aec|rnc|none, settings: {...}, <machine>: kind}
+                                 <machine> is a 1-based index or "machine_NN"
+  events: [ {t, kind, ...} ]     spm_sim.events; 0 < t <= t_end
+  solver: {tol, max_iter, max_angle_deviation}   optional (spm_sim.simulator)
+  runtime: {...}                 runtime-only keys, passed through untouched
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from spm_sim.case import CaseError, load_case, resolve_case_dir
+from spm_sim.dynamics import DynamicsError, resolve_dynamics_path
+from spm_sim.events import EVENT_FIELDS, REQUIRED_FIELDS, Event, branch_row
+from spm_sim.loads import ZIP_KEYS
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "config" / "scenarios"
+MACHINE_MODELS = ("two_axis", "classical")
+EXCITER_INPUTS = ("avr_summing", "direct_efd", "none")
+CONTROLLER_KINDS = ("aec", "rnc", "none")
+TOP_KEYS = {"name", "case", "dynamics", "machine_model", "exciter_input", "load_model", "h",
+            "dt_control", "t_end", "controllers", "events", "solver", "runtime", "description"}
+REQUIRED_KEYS = ("name", "case", "dynamics", "h", "dt_control", "t_end")
+SOLVER_KEYS = {"tol": (int, float), "max_iter": (int,), "max_angle_deviation": (int, float)}
+
+
+class ScenarioError(ValueError):
+    """A malformed scenario file: the message names the file, the key and what is expected."""
+
+
+@dataclass
+class Scenario:
+    name: str
+    case: str
+    dynamics: str
+    machine_model: str = "two_axis"
+    exciter_input: str = "avr_summing"
+    load_model: dict = field(default_factory=lambda: {"kind": "impedance"})
+    h: float = 0.01
+    dt_control: float = 0.01
+    t_end: float = 10.0
+    controllers: dict = field(default_factory=lambda: {"default": "none"})
+    events: list[Event] = field(default_factory=list)
+    solver: dict = field(default_factory=dict)
+    runtime: dict = field(default_factory=dict)
+    description: str = ""
+    source: Path | None = None
+
+    @property
+    def n_samples(self) -> int:
+        return round(self.t_end / self.dt_control)
+
+    @property
+    def substeps(self) -> int:
+        return round(self.dt_control / self.h)
+
+    def controller_kind(self, j: int) -> str:
+        """Controller of machine j (0-based)."""
+        c = self.controllers
+        return str(c.get(j + 1, c.get(f"machine_{j + 1:02d}", c.get("default", "none"))))
+
+    def with_(self, **changes) -> Scenario:
+        """A copy with some fields changed (re-validated)."""
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "source"}
+        d.update(changes)
+        d["events"] = [{"t": e.t, "kind": e.kind, **e.params} if isinstance(e, Event) else e
+                       for e in d["events"]]
+        return validate_scenario(d, self.source or Path("<scenario>"))
+
+
+def _err(src: Path, key: str, msg: str) -> ScenarioError:
+    return ScenarioError(f"{src}: '{key}': {msg}")
+
+
+def _number(src: Path, key: str, v: object, positive: bool = True) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise _err(src, key, f"expected a number, got {v!r}")
+    if positive and v <= 0:
+        raise _err(src, key, f"expected a number > 0, got {v!r}")
+    return float(v)
+
+
+def _is_multiple(a: float, b: float) -> bool:
+    n = round(a / b)
+    return n >= 1 and abs(n * b - a) <= 1e-9 * max(1.0, a)
+
+
+def _resolve(src: Path, value: str, kind: str) -> str:
+    """Case/dynamics given relative to the scenario file, else a config/ name."""
+    if not isinstance(value, str) or not value:
+        raise _err(src, kind, f"expected a name or path string, got {value!r}")
+    rel = src.parent / value
+    if rel.exists() and src.parent != Path():
+        return str(rel)
+    return value
+
+
+def validate_scenario(doc: object, src: Path) -> Scenario:
+    """Check a parsed scenario mapping; returns the Scenario or raises ScenarioError."""
+    if not isinstance(doc, dict):
+        raise ScenarioError(f"{src}: expected a mapping at the top level, got "
+                            f"{type(doc).__name__}")
+    unknown = sorted(set(map(str, doc)) - TOP_KEYS)
+    if unknown:
+        raise _err(src, unknown[0], f"unknown key; allowed keys are {sorted(TOP_KEYS)}")
+    for key in REQUIRED_KEYS:
+        if key not in doc:
+            raise _err(src, key, "missing (required)")
+    if not isinstance(doc["name"], str):
+        raise _err(src, "name", f"expected a string, got {doc['name']!r}")
+    case_name = _resolve(src, doc["case"], "case")
+    dyn_name = _resolve(src, doc["dynamics"], "dynamics")
+    try:
+        case = load_case(resolve_case_dir(case_name))
+    except CaseError as exc:
+        raise _err(src, "case", str(exc)) from exc
+    try:
+        resolve_dynamics_path(dyn_name)
+    except DynamicsError as exc:
+        raise _err(src, "dynamics", str(exc)) from exc
+
+    def choice(key: str, options: tuple[str, ...], default: str) -> str:
+        v = doc.get(key, default)
+        if v not in options:
+            raise _err(src, key, f"expected one of {list(options)}, got {v!r}")
+        return str(v)
+
+    machine_model = choice("machine_model", MACHINE_MODELS, "two_axis")
+    exciter_input = choice("exciter_input", EXCITER_INPUTS, "avr_summing")
+    load_model = _load_model(src, doc.get("load_model", {"kind": "impedance"}))
+    h = _number(src, "h", doc["h"])
+    dt = _number(src, "dt_control", doc["dt_control"])
+    t_end = _number(src, "t_end", doc["t_end"])
+    if not _is_multiple(dt, h):
+        raise _err(src, "dt_control", f"must be an integer multiple of h = {h}, got {dt}")
+    if not _is_multiple(t_end, dt):
+        raise _err(src, "t_end", f"must be an integer multiple of dt_control = {dt}, got {t_end}")
+    controllers = _controllers(src, doc.get("controllers", {"default": "none"}), case.n_gen)
+    events = _events(src, doc.get("events", []) or [], case, t_end)
+    solver = doc.get("solver", {}) or {}
+    if not isinstance(solver, dict):
+        raise _err(src, "solver", "expected a mapping")
+    for k, v in solver.items():
+        if k not in SOLVER_KEYS:
+            raise _err(src, f"solver.{k}", f"unknown key; allowed {sorted(SOLVER_KEYS)}")
+        if isinstance(v, bool) or not isinstance(v, SOLVER_KEYS[k]) or v <= 0:
+            raise _err(src, f"solver.{k}", f"expected a positive {SOLVER_KEYS[k][0].__name__}")
+    runtime = doc.get("runtime", {}) or {}
+    if not isinstance(runtime, dict):
+        raise _err(src, "runtime", f"expected a mapping, got {type(runtime).__name__}")
+    return Scenario(name=doc["name"], case=case_name, dynamics=dyn_name,
+                    machine_model=machine_model, exciter_input=exciter_input,
+                    load_model=load_model, h=h, dt_control=dt, t_end=t_end,
+                    controllers=controllers, events=events, solver=dict(solver),
+                    runtime=runtime, description=str(doc.get("description", "")), source=src)
+
+
+def _load_model(src: Path, lm: object) -> dict:
+    if not isinstance(lm, dict) or "kind" not in lm:
+        raise _err(src, "load_model", "expected a mapping with 'kind: impedance' or 'kind: zip'")
+    if lm["kind"] == "impedance":
+        if set(lm) - {"kind"}:
+            raise _err(src, "load_model", "kind impedance takes no other keys")
+        return {"kind": "impedance"}
+    if lm["kind"] != "zip":
+        raise _err(src, "load_model.kind", f"expected 'impedance' or 'zip', got {lm['kind']!r}")
+    allowed = {"kind", "v_low", *ZIP_KEYS}
+    extra = sorted(set(lm) - allowed)
+    if extra:
+        raise _err(src, f"load_model.{extra[0]}", f"unknown key; allowed {sorted(allowed)}")
+    out: dict = {"kind": "zip"}
+    for k in ZIP_KEYS:
+        out[k] = _number(src, f"load_model.{k}", lm.get(k, 0.0), positive=False)
+        if out[k] < 0:
+            raise _err(src, f"load_model.{k}", "expected a fraction >= 0")
+    for ch in ("p", "q"):
+        tot = sum(out[f"{ch}_{z}"] for z in ("z", "i", "p"))
+        if abs(tot - 1.0) > 1e-9:
+            raise _err(src, "load_model", f"{ch}_z + {ch}_i + {ch}_p must be 1, got {tot}")
+    if "v_low" in lm:
+        out["v_low"] = _number(src, "load_model.v_low", lm["v_low"])
+    return out
+
+
+def _controllers(src: Path, c: object, n_gen: int) -> dict:
+    if not isinstance(c, dict):
+        raise _err(src, "controllers", "expected a mapping like {default: aec}")
+    out: dict = {}
+    for k, v in c.items():
+        if k == "settings":
+            if not isinstance(v, dict):
+                raise _err(src, "controllers.settings", "expected a mapping")
+            out["settings"] = v
+            continue
+        if k != "default":
+            idx = k if isinstance(k, int) else None
+            if isinstance(k, str) and k.startswith("machine_") and k[8:].isdigit():
+                idx = int(k[8:])
+            if idx is None or isinstance(idx, bool) or not 1 <= idx <= n_gen:
+                raise _err(src, f"controllers.{k}", "expected 'default', 'settings' or a "
+                           f"machine index 1..{n_gen} (or machine_NN)")
+            k = idx
+        if v not in CONTROLLER_KINDS:
+            raise _err(src, f"controllers.{k}", f"expected one of {list(CONTROLLER_KINDS)}, "
+                       f"got {v!r}")
+        out[k] = v
+    out.setdefault("default", "none")
+    return out
+
+
+def _events(src: Path, evs: object, case, t_end: float) -> list[Event]:
+    if not isinstance(evs, list):
+        raise _err(src, "events", "expected a list of {t, kind, ...} mappings")
+    out = []
+    for i, e in enumerate(evs):
+        key = f"events[{i}]"
+        if not isinstance(e, dict):
+            raise _err(src, key, "expected a mapping {t, kind, ...}")
+        kind = e.get("kind")
+        if kind not in EVENT_FIELDS:
+            raise _err(src, f"{key}.kind", f"expected one of {sorted(EVENT_FIELDS)}, got {kind!r}")
+        if "t" not in e:
+            raise _err(src, f"{key}.t", "missing (event time, s)")
+        t = _number(src, f"{key}.t", e["t"])
+        if not 0.0 < t <= t_end:
+            raise _err(src, f"{key}.t", f"event time {t} outside the horizon (0, {t_end}]")
+        fields = EVENT_FIELDS[kind]
+        params = {}
+        for k, v in e.items():
+            if k in ("t", "kind"):
+                continue
+            if k not in fields:
+                raise _err(src, f"{key}.{k}", f"unknown key for {kind}; allowed "
+                           f"{['t', 'kind', *fields]}")
+            if isinstance(v, bool) or not isinstance(v, fields[k]):
+                raise _err(src, f"{key}.{k}", f"expected {fields[k][0].__name__}, got {v!r}")
+            params[k] = v
+        for k in REQUIRED_FIELDS[kind]:
+            if k not in params:
+                raise _err(src, f"{key}.{k}", f"missing (required for {kind})")
+        for k in ("bus", "from_bus", "to_bus"):
+            if k in params and not case.has_bus(params[k]):
+                raise _err(src, f"{key}.{k}", f"bus {params[k]} does not exist in case "
+                           f"{case.name}")
+        if kind in ("line_outage", "line_restore"):
+            try:
+                branch_row(case, params["from_bus"], params["to_bus"], params.get("circuit", 1))
+            except ValueError as exc:
+                raise _err(src, key, str(exc)) from exc
+        if kind == "load_shed" and not 0.0 < params["fraction"] <= 1.0:
+            raise _err(src, f"{key}.fraction", f"expected 0 < fraction <= 1, got "
+                       f"{params['fraction']}")
+        if kind == "bus_fault":
+            r, x = params.get("r", 0.0), params.get("x", 1e-4)
+            if r < 0 or (r == 0 and x == 0):
+                raise _err(src, key, "fault impedance r + jx must be nonzero with r >= 0")
+        out.append(Event(t=t, kind=kind, params=params))
+    out.sort(key=lambda ev: ev.t)  # stable: same-time events keep file order
+    return out
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file (a path, or a name under config/scenarios/)."""
+    p = Path(path)
+    if not p.is_file():
+        cand = SCENARIO_DIR / (p.name if p.suffix else f"{p.name}.yaml")
+        if not cand.is_file():
+            raise ScenarioError(f"{path}: no such scenario file (also looked at {cand})")
+        p = cand
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{p}: not valid YAML ({exc})") from exc
+    return validate_scenario(doc, p)

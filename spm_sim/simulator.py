@@ -1,0 +1,385 @@
+"""Stepping API of the grid simulator (docs/design.md, "Simulator core API").
+
+    sim = Simulator(scenario)   # power flow + initialization: every derivative zero
+    sim.measurements(); sim.advance(u); sim.snapshot(); sim.machine_params(j); sim.done
+
+Event timing: an event at t_e is applied when the integration reaches t_e (a solver step
+that straddles t_e is split there); the algebraic variables are then re-solved with the
+states frozen. Samples at t_k = t_e show the state just after the event (right limit).
+
+E_fd (scenario key exciter_input): "avr_summing" - from the unit's IEEE exciter bank
+(spm_sim.exciters), u added at its summing junction (error = V_REF + u - V_C); a unit whose
+dynamics entry says `exciter: none` gets E_fd0 + u. "direct_efd" - E_fd = E_fd0 + u.
+"none" - E_fd = E_fd0, u ignored. The classical model ignores E_fd (constant E').
+u is held over each control period (zero-order hold).
+
+Divergence (SimulationDiverged(t, machines, reason); machines 0-based):
+- loss of synchronism: some machine's rotor angle deviates from the centre of inertia
+  δ_COI = Σ H_j δ_j / Σ H_j by more than `max_angle_deviation` (default π rad; scenario key
+  solver.max_angle_deviation), checked after every solver step; machines = those beyond it,
+  largest deviation first;
+- Newton failure (trapezoid or algebraic re-solve) or a non-finite state: machines = the five
+  largest COI deviations.
+The simulator then keeps its last good state (no NaN reaches the outputs) and refuses to
+advance further.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from spm_sim.case import load_case, resolve_case_dir
+from spm_sim.dae import NewtonError, TrapezoidalSolver
+from spm_sim.dynamics import MachineParams, load_dynamics
+from spm_sim.events import Event, apply_event
+from spm_sim.loads import LoadModel
+from spm_sim.machines import MachineBank
+from spm_sim.measurement import MeasurementSet
+from spm_sim.network import NetworkState
+from spm_sim.powerflow import run_power_flow
+from spm_sim.results import Recorder, Results
+from spm_sim.scenario import Scenario, load_scenario
+from spm_sim.spm_model import ExciterGroup, SPMModel
+
+log = logging.getLogger(__name__)
+
+DEFAULT_MAX_ANGLE_DEVIATION = math.pi
+
+
+class SimulationDiverged(RuntimeError):  # noqa: N818 (name fixed by docs/design.md)
+    """The simulation cannot go on: Newton failed or synchronism was lost.
+
+    t: time (s) of the failure; machines: 0-based indices of the machines concerned;
+    reason: text."""
+
+    def __init__(self, t: float, machines: list[int], reason: str):
+        self.t = float(t)
+        self.machines = [int(j) for j in machines]
+        self.reason = reason
+        names = ", ".join(f"machine_{j + 1:02d}" for j in self.machines[:10])
+        more = "" if len(self.machines) <= 10 else f" (+{len(self.machines) - 10} more)"
+        super().__init__(f"simulation diverged at t={self.t:.4f} s: {reason} [{names}{more}]")
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The whole system at one sample (system base, rad, rad/s)."""
+
+    step: int
+    t: float
+    bus_numbers: np.ndarray
+    bus_v: np.ndarray
+    bus_theta: np.ndarray
+    delta: np.ndarray
+    omega: np.ndarray
+    p_e: np.ndarray
+    q_e: np.ndarray
+    e_q_prime: np.ndarray
+    e_d_prime: np.ndarray
+    e_fd: np.ndarray
+    v_t: np.ndarray
+    theta_t: np.ndarray  # terminal bus angle per machine
+    u: np.ndarray
+    active_event: str
+
+
+def _make_exciter_groups(data, exciter_input: str, classical: bool) -> list[ExciterGroup]:
+    """ExciterBank per exciter type (spm_sim.exciters), for the AVR-summing input mode."""
+    if exciter_input != "avr_summing" or classical:
+        return []
+    kinds = sorted({k for k in data.exciter if k != "none"})
+    if not kinds:
+        return []
+    from spm_sim import exciters  # another module; imported only when needed
+
+    groups = []
+    for kind in kinds:
+        units = np.array([j for j, k in enumerate(data.exciter) if k == kind], dtype=int)
+        params = [data.exciter_params[j] for j in units]
+        bank = exciters.make_exciter_bank(kind, params, **_bank_options(exciters, kind))
+        groups.append(ExciterGroup(bank=bank, units=units))
+    return groups
+
+
+def _bank_options(exciters, kind: str) -> dict:
+    """limit_mode "dynamic": the banks freeze a limited state from the point they are given;
+    the solver's projection (SPMModel.project) turns such a state's row into x_i = limit."""
+    cls = {"DC1C": getattr(exciters, "DC1CBank", None), "AC4C": getattr(exciters, "AC4CBank",
+                                                                        None)}.get(kind)
+    if cls is not None and "limit_mode" in inspect.signature(cls).parameters:
+        return {"limit_mode": "dynamic"}
+    return {}
+
+
+def _initialize_bank(bank, efd0: np.ndarray, vt0: np.ndarray, ifd0: np.ndarray) -> np.ndarray:
+    """bank.initialize(efd0, vt0[, ifd0]): AC4C takes the field current for its K_C limit."""
+    if "ifd0" in inspect.signature(bank.initialize).parameters:
+        return bank.initialize(efd0, vt0, ifd0=ifd0)
+    return bank.initialize(efd0, vt0)
+
+
+class Simulator:
+    """One scenario's DAE, advanced one control period at a time."""
+
+    def __init__(self, scenario: Scenario | str):
+        if not isinstance(scenario, Scenario):
+            scenario = load_scenario(scenario)
+        self.scenario = sc = scenario
+        self.case = load_case(resolve_case_dir(sc.case))
+        self.dyn = load_dynamics(sc.dynamics, self.case)
+        self.pf = run_power_flow(self.case)
+        case, pf, dyn = self.case, self.pf, self.dyn
+        self.m = len(dyn)
+        self.bus_numbers = case.bus_numbers
+        self.machine_buses = dyn.bus.copy()
+        bus_rows = case.bus_rows(dyn.bus)
+        classical = sc.machine_model == "classical"
+        self.machines = MachineBank(dyn, bus_rows, classical=classical)
+
+        v = pf.v
+        s_gen = pf.pg[dyn.gen_rows] + 1j * pf.qg[dyn.gen_rows]
+        init = self.machines.initialize(v[bus_rows], s_gen)
+        self.loads = LoadModel.from_spec(sc.load_model, pf.pd, pf.qd, pf.vm)
+        self.net = NetworkState(case)
+        self.net.load_shunt = self.loads.shunt()
+        groups = _make_exciter_groups(dyn, sc.exciter_input, classical)
+        self.model = SPMModel(self.machines, case.n_bus, self.net.ybus(), self.loads,
+                              sc.exciter_input, init.efd, init.pm, groups)
+        m = self.m
+        x = np.zeros(self.model.nx)
+        x[:m] = init.delta
+        x[2 * m:3 * m] = init.ed_p
+        x[3 * m:4 * m] = init.eq_p
+        vt0 = pf.vm[bus_rows]
+        ifd0 = init.efd  # I_fd = E_fd in steady state (air-gap-line base)
+        for grp in self.model.groups:
+            x[grp.offset: grp.offset + grp.bank.n_states] = _initialize_bank(
+                grp.bank, init.efd[grp.units], vt0[grp.units], ifd0[grp.units])
+        y = np.concatenate([v.real, v.imag])
+        self.x, self.y = x, y
+        self.init = init
+        solver_cfg = sc.solver
+        self.solver = TrapezoidalSolver(self.model, tol=float(solver_cfg.get("tol", 1e-9)),
+                                        max_iter=int(solver_cfg.get("max_iter", 25)))
+        self.max_angle_deviation = float(solver_cfg.get("max_angle_deviation",
+                                                        DEFAULT_MAX_ANGLE_DEVIATION))
+        self.f = self.model.residual(x, y)[0]
+        self.step_index = 0
+        self.t = 0.0
+        self._events: list[Event] = list(sc.events)
+        self._next_event = 0
+        self.applied_events: list[tuple[float, Event]] = []
+        self._h = sc.h
+        self._sub = sc.substeps
+        self._u = np.zeros(m)
+        self.diverged: SimulationDiverged | None = None  # set once; the state stays the last good
+        self.initial_mismatch = float(np.max(np.abs(np.concatenate(
+            [self.f, self.model.residual(x, y)[1]]))))
+        log.info("initialized %s: %d machines, %d states, max |f|,|g| at t=0: %.2e",
+                 sc.name, m, self.model.nx, self.initial_mismatch)
+
+    # -- queries ------------------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.step_index >= self.scenario.n_samples
+
+    @property
+    def n_machines(self) -> int:
+        return self.m
+
+    def machine_params(self, j: int) -> MachineParams:
+        """Nominal parameters of machine j (0-based) on the system base."""
+        p = self.dyn.params(j)
+        if self.machines.classical:
+            return MachineParams(**{**p.__dict__, "x_q_p": p.x_d_p})
+        return p
+
+    def _outputs(self) -> dict[str, np.ndarray]:
+        return self.model.outputs(self.x, self.y)
+
+    def _outputs_at(self, x: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
+        return self.model.outputs(x, y)
+
+    def bus_voltages(self) -> tuple[np.ndarray, np.ndarray]:
+        nb = self.case.n_bus
+        vr, vi = self.y[:nb], self.y[nb:]
+        return np.hypot(vr, vi), np.arctan2(vi, vr)
+
+    def measurements(self) -> MeasurementSet:
+        out = self._outputs()
+        m = self.m
+        delta, omega = self.x[:m], self.x[m:2 * m]
+        rel = np.angle(np.exp(1j * (delta - out["theta"])))
+        return MeasurementSet(step=self.step_index, t=self.t, buses=self.machine_buses.copy(),
+                              v_t=out["vt"], delta_rel=rel, omega=omega.copy(),
+                              p_e=out["pe"], q_e=out["qe"],
+                              e_q_prime=self.x[3 * m:4 * m].copy(), e_fd=out["efd"])
+
+    def snapshot(self) -> Snapshot:
+        out = self._outputs()
+        vm, va = self.bus_voltages()
+        m = self.m
+        return Snapshot(step=self.step_index, t=self.t, bus_numbers=self.bus_numbers.copy(),
+                        bus_v=vm, bus_theta=va, delta=self.x[:m].copy(),
+                        omega=self.x[m:2 * m].copy(), p_e=out["pe"], q_e=out["qe"],
+                        e_q_prime=self.x[3 * m:4 * m].copy(),
+                        e_d_prime=self.x[2 * m:3 * m].copy(), e_fd=out["efd"], v_t=out["vt"],
+                        theta_t=out["theta"], u=self._u.copy(),
+                        active_event=self.active_event())
+
+    def active_event(self) -> str:
+        """Disturbances in force now (fault shunts, lines out), '' if none."""
+        parts = [f"bus_fault@{self.bus_numbers[b]}" for b in self.net.faulted_buses()]
+        out = np.flatnonzero((self.net.branch_status == 0) & (self.case.branch["BR_STATUS"] != 0))
+        f = self.case.branch["F_BUS"].astype(int)
+        t = self.case.branch["T_BUS"].astype(int)
+        parts += [f"line_out@{f[r]}-{t[r]}" for r in out]
+        return ",".join(parts)
+
+    # -- stepping -----------------------------------------------------------------------
+    def advance(self, u: np.ndarray | None = None) -> None:
+        """Hold u over one control period (several steps of h), then t += dt_control."""
+        if self.done:
+            raise RuntimeError(f"scenario {self.scenario.name} already at t_end")
+        if self.diverged is not None:
+            raise RuntimeError(f"scenario {self.scenario.name} diverged earlier: "
+                               f"{self.diverged}")
+        u = np.zeros(self.m) if u is None else np.asarray(u, dtype=float).reshape(-1)
+        if u.shape != (self.m,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"u must be {self.m} finite values, got shape {u.shape}")
+        self._u = u.copy()
+        self.model.u = self._u
+        x, y = self.x, self.y
+        f = self.model.residual(x, y)[0]  # u may have changed: new f at the held input
+        k = self.step_index
+        dt, h, n_sub = self.scenario.dt_control, self._h, self._sub
+        t_a = self.t
+        try:
+            for i in range(n_sub):
+                t_b = k * dt + (i + 1) * h
+                for ev in self._due_events(t_a, t_b, inside=True):
+                    x, y, f = self._step(x, y, f, ev.t - t_a)
+                    t_a = ev.t
+                    x, y, f = self._apply(ev, x, y)
+                x, y, f = self._step(x, y, f, t_b - t_a)
+                t_a = t_b
+                for ev in self._due_events(t_a, t_a, inside=False):
+                    x, y, f = self._apply(ev, x, y)
+                self._check_synchronism(x, t_a)
+        except NewtonError as exc:
+            self.diverged = SimulationDiverged(t_a, self._worst_machines(x),
+                                               f"Newton failure: {exc}")
+            raise self.diverged from exc
+        except SimulationDiverged as exc:
+            self.diverged = exc
+            raise
+        self.x, self.y, self.f = x, y, f
+        self.step_index = k + 1
+        self.t = (k + 1) * dt
+
+    def _due_events(self, t_a: float, t_b: float, inside: bool) -> list[Event]:
+        eps = 1e-9 * max(1.0, t_b)
+        due = []
+        while self._next_event < len(self._events):
+            ev = self._events[self._next_event]
+            if inside and not (t_a + eps < ev.t < t_b - eps):
+                break
+            if not inside and ev.t > t_b + eps:
+                break
+            due.append(ev)
+            self._next_event += 1
+        return due
+
+    def _step(self, x, y, f, h):
+        x, y, f = self.solver.step(x, y, f, h)
+        if self.model.groups:
+            changed = False
+            ifd = self._outputs_at(x, y)["ifd"]
+            for grp in self.model.groups:
+                sl = slice(grp.offset, grp.offset + grp.bank.n_states)
+                xc = grp.bank.clamp(x[sl], ifd[grp.units])
+                if not np.array_equal(xc, x[sl]):
+                    x[sl] = xc
+                    changed = True
+            if changed:
+                f = self.model.residual(x, y)[0]
+        return x, y, f
+
+    def _apply(self, ev: Event, x, y):
+        apply_event(ev, self.case, self.net, self.loads)
+        self.model.set_network(self.net.ybus())
+        self.solver.invalidate()
+        y = self.solver.solve_algebraic(x, y)
+        self.applied_events.append((ev.t, ev))
+        log.info("applied %s", ev.describe())
+        return x, y, self.model.residual(x, y)[0]
+
+    def _coi_deviation(self, x: np.ndarray) -> np.ndarray:
+        delta = x[: self.m]
+        h = self.machines.H
+        return delta - np.sum(h * delta) / np.sum(h)
+
+    def _check_synchronism(self, x: np.ndarray, t: float) -> None:
+        if not np.all(np.isfinite(x)):
+            raise SimulationDiverged(t, self._worst_machines(x), "non-finite state")
+        dev = np.abs(self._coi_deviation(x))
+        bad = np.flatnonzero(dev > self.max_angle_deviation)
+        if len(bad):
+            raise SimulationDiverged(t, bad[np.argsort(-dev[bad])].tolist(),
+                                     f"loss of synchronism: rotor angle deviates from the "
+                                     f"centre of inertia by {dev.max():.2f} rad > "
+                                     f"{self.max_angle_deviation:.2f}")
+
+    def _worst_machines(self, x: np.ndarray) -> list[int]:
+        dev = np.abs(self._coi_deviation(x))
+        dev = np.where(np.isfinite(dev), dev, np.inf)
+        return np.argsort(-dev)[:5].tolist()
+
+
+Controller = Callable[[MeasurementSet], np.ndarray]
+
+
+def run(scenario: Scenario | str, controller: Controller | None = None) -> Results:
+    """Run a scenario offline to t_end, recording every sample (t = 0, dt, ..., t_end).
+
+    controller(meas) -> u (len m) is called at every sample; None holds u = 0. A
+    SimulationDiverged stops the run: the samples so far are returned and
+    results.diverged = {t, machines, reason}.
+    """
+    sim = Simulator(scenario)
+    sc = sim.scenario
+    rec = Recorder(sc.n_samples + 1, sim.m, sim.case.n_bus)
+    diverged = None
+    u = np.zeros(sim.m)
+    while True:
+        meas = sim.measurements()
+        if controller is not None:
+            u = np.asarray(controller(meas), dtype=float)
+        snap = sim.snapshot()
+        rec.record(dataclasses.replace(snap, u=u.copy()))
+        if sim.done:
+            break
+        try:
+            sim.advance(u)
+        except SimulationDiverged as exc:
+            diverged = {"t": exc.t, "machines": exc.machines, "reason": exc.reason}
+            log.warning("%s", exc)
+            break
+    meta = {
+        "scenario": sc.name, "scenario_file": str(sc.source), "case": sc.case,
+        "dynamics": sc.dynamics, "machine_model": sc.machine_model,
+        "exciter_input": sc.exciter_input, "load_model": sc.load_model, "h": sc.h,
+        "dt_control": sc.dt_control, "t_end": sc.t_end,
+        "events": [[t, ev.describe()] for t, ev in sim.applied_events],
+        "diverged": diverged, "solver": dataclasses.asdict(sim.solver.stats),
+        "units": {"angle": "rad", "omega": "rad/s", "power": "pu on 100 MVA",
+                  "voltage": "pu", "time": "s"},
+    }
+    return rec.results(sim.machine_buses.copy(), sim.bus_numbers.copy(), meta)

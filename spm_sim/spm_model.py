@@ -1,0 +1,271 @@
+"""The structure-preserving DAE: machines + exciters (states x) and the network current
+balance in rectangular coordinates (algebraic y = [V_r; V_i] of every bus).
+
+    x = [δ (m), ω (m), E'_d (m), E'_q (m), exciter states (stacked per bank)]
+    g(x, y) = Y V - C I_gen(x, V) + I_load,nonlinear(V) = 0      (2N real equations)
+with Y the lossy Π-model Ybus incl. constant-impedance loads and fault shunts, in real form
+[[G, -B], [B, G]]. Residual and Jacobian are assembled vectorized over machines; the
+Jacobian's sparsity pattern is fixed between network changes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from spm_sim.loads import LoadModel
+from spm_sim.machines import MachineBank, StatorQuantities
+from spm_sim.network import real_current_matrix
+from spm_sim.units import OMEGA_S
+
+EXCITER_INPUTS = ("avr_summing", "direct_efd", "none")
+
+
+@dataclass
+class ExciterGroup:
+    """One ExciterBank (spm_sim.exciters) and the machines it drives."""
+
+    bank: object
+    units: np.ndarray  # machine indices (0-based), in bank order
+    offset: int = 0  # first state index in x
+
+
+class SPMModel:
+    """Residual f, g and Jacobian of the whole DAE (spm_sim.dae.DAEModel)."""
+
+    def __init__(self, machines: MachineBank, n_bus: int, ybus: sp.spmatrix, loads: LoadModel,
+                 exciter_input: str, efd0: np.ndarray, pm: np.ndarray,
+                 groups: list[ExciterGroup]):
+        if exciter_input not in EXCITER_INPUTS:
+            raise ValueError(f"exciter_input '{exciter_input}' not one of {EXCITER_INPUTS}")
+        self.mach = machines
+        m = machines.m
+        self.m = m
+        self.n_bus = n_bus
+        self.loads = loads
+        self.exciter_input = exciter_input
+        self.efd0 = efd0.copy()
+        self.pm = pm.copy()
+        self.u = np.zeros(m)
+        self.groups = groups if exciter_input == "avr_summing" and not machines.classical else []
+        off = 4 * m
+        for grp in self.groups:
+            grp.offset = off
+            off += int(grp.bank.n_states)
+        self.nx = off
+        self.ny = 2 * n_bus
+        self.has_bank = np.zeros(m, dtype=bool)
+        for grp in self.groups:
+            self.has_bank[grp.units] = True
+        self.bus = machines.bus_rows
+        self._arange_m = np.arange(m)
+        self._arange_n = np.arange(self.nx + self.ny)
+        self._pattern: tuple | None = None
+        self.set_network(ybus)
+
+    # -- network -----------------------------------------------------------------------
+    def set_network(self, ybus: sp.spmatrix) -> None:
+        """New Ybus (events): the constant part of the current balance."""
+        self.ymat = real_current_matrix(ybus)
+        coo = self.ymat.tocoo()
+        self._y_rows = coo.row + self.nx
+        self._y_cols = coo.col + self.nx
+        self._y_vals = coo.data
+        self._pattern = None
+
+    # -- helpers ------------------------------------------------------------------------
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        m = self.m
+        return x[:m], x[m:2 * m], x[2 * m:3 * m], x[3 * m:4 * m]
+
+    def terminal(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return y[: self.n_bus][self.bus], y[self.n_bus:][self.bus]
+
+    def stator(self, x: np.ndarray, y: np.ndarray) -> StatorQuantities:
+        delta, _, ed, eq = self.split(x)
+        vr, vi = self.terminal(y)
+        return self.mach.stator(delta, ed, eq, vr, vi)
+
+    def efd(self, x: np.ndarray) -> np.ndarray:
+        if self.exciter_input == "none" or self.mach.classical:
+            return self.efd0.copy()
+        efd = self.efd0 + self.u
+        for grp in self.groups:
+            efd[grp.units] = grp.bank.efd(x[grp.offset: grp.offset + grp.bank.n_states])
+        return efd
+
+    # -- DAE ----------------------------------------------------------------------------
+    def residual(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m, nb = self.m, self.n_bus
+        delta, omega, ed, eq = self.split(x)
+        vr_all, vi_all = y[:nb], y[nb:]
+        vr, vi = vr_all[self.bus], vi_all[self.bus]
+        st = self.mach.stator(delta, ed, eq, vr, vi)
+        efd = self.efd(x)
+        f = np.empty(self.nx)
+        f[:m], f[m:2 * m], f[2 * m:3 * m], f[3 * m:4 * m] = self.mach.derivatives(
+            st, omega, ed, eq, efd, self.pm)
+        if self.groups:
+            vt = np.sqrt(vr * vr + vi * vi)
+            ifd = self.mach.field_current(st, eq)
+            for grp in self.groups:
+                sl = slice(grp.offset, grp.offset + grp.bank.n_states)
+                u_ = grp.units
+                f[sl] = grp.bank.derivatives(x[sl], vt[u_], self.u[u_], ifd[u_])
+        g = self.ymat @ y
+        g[:nb] -= np.bincount(self.bus, weights=st.ir, minlength=nb)
+        g[nb:] -= np.bincount(self.bus, weights=st.ii, minlength=nb)
+        if self.loads.has_nonlinear:
+            b = self.loads.nl_buses
+            ir, ii, *_ = self.loads.currents(vr_all[b], vi_all[b])
+            g[b] += ir
+            g[nb + b] += ii
+        return f, g
+
+    def jacobian(self, x: np.ndarray, y: np.ndarray) -> sp.csc_matrix:
+        """d[f; g]/d[x; y] as CSC with a fixed pattern (explicit diagonal on every row) while
+        the network is unchanged; values are summed into the pattern through a cached map."""
+        rows, cols, vals = self._jacobian_triplets(x, y)
+        pat = self._pattern
+        if pat is None or len(pat[0]) != len(rows) or not (
+                np.array_equal(pat[0], rows) and np.array_equal(pat[1], cols)):
+            pat = self._build_pattern(rows, cols)
+        n = self.nx + self.ny
+        data = np.bincount(pat[2], weights=vals, minlength=len(pat[3]))
+        return sp.csc_matrix((data, pat[3], pat[4]), shape=(n, n))
+
+    def _build_pattern(self, rows: np.ndarray, cols: np.ndarray) -> tuple:
+        n = self.nx + self.ny
+        key = cols.astype(np.int64) * n + rows
+        uniq, inv = np.unique(key, return_inverse=True)
+        indices = (uniq % n).astype(np.int32)
+        indptr = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(np.bincount((uniq // n).astype(np.int64), minlength=n), out=indptr[1:])
+        self._pattern = (rows.copy(), cols.copy(), inv, indices, indptr)
+        return self._pattern
+
+    def _jacobian_triplets(self, x: np.ndarray, y: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        m, nb, nx = self.m, self.n_bus, self.nx
+        mach = self.mach
+        delta, _, ed, eq = self.split(x)
+        vr_all, vi_all = y[:nb], y[nb:]
+        vr, vi = vr_all[self.bus], vi_all[self.bus]
+        st = mach.stator(delta, ed, eq, vr, vi)
+        p = mach.partials(st)
+        j = self._arange_m
+        i_dl, i_om, i_ed, i_eq = j, j + m, j + 2 * m, j + 3 * m
+        c_vr = nx + self.bus
+        c_vi = nx + nb + self.bus
+        n = nx + self.ny
+        rows: list[np.ndarray] = [self._arange_n]  # explicit diagonal (zeros) on every row
+        cols: list[np.ndarray] = [self._arange_n]
+        vals: list[np.ndarray] = [np.zeros(n)]
+
+        def add(r: np.ndarray, c: np.ndarray, v: np.ndarray) -> None:
+            rows.append(r)
+            cols.append(c)
+            vals.append(v)
+
+        add(i_dl, i_om, np.ones(m))
+        k = mach.k_omega
+        add(i_om, i_om, -k * mach.D / OMEGA_S)
+        for col, key in ((i_dl, "pe_delta"), (i_ed, "pe_ed"), (i_eq, "pe_eq"),
+                         (c_vr, "pe_vr"), (c_vi, "pe_vi")):
+            add(i_om, col, -k * p[key])
+        if not mach.classical:
+            a_d = (mach.xq - mach.xqp) / (mach.xqp * mach.tq0)
+            add(i_ed, i_ed, -mach.xq / (mach.xqp * mach.tq0))
+            for col, key in ((i_dl, "vd_delta"), (c_vr, "vd_vr"), (c_vi, "vd_vi")):
+                add(i_ed, col, a_d * p[key])
+            a_q = (mach.xd - mach.xdp) / (mach.xdp * mach.td0)
+            add(i_eq, i_eq, -mach.xd / (mach.xdp * mach.td0))
+            for col, key in ((i_dl, "vq_delta"), (c_vr, "vq_vr"), (c_vi, "vq_vi")):
+                add(i_eq, col, a_q * p[key])
+        if self.groups:
+            vt = np.sqrt(vr * vr + vi * vi)
+            ifd = mach.field_current(st, eq)
+            for grp in self.groups:
+                bank = grp.bank
+                u_ = grp.units
+                xs = x[grp.offset: grp.offset + bank.n_states]
+                dfdx, dfdvt = bank.jacobian(xs, vt[u_], self.u[u_], ifd[u_])[:2]
+                r, c, v = _triplets(dfdx)
+                add(r + grp.offset, c + grp.offset, v)
+                r, c, v = _triplets(dfdvt)
+                unit = u_[c]
+                add(r + grp.offset, c_vr[unit], v * vr[unit] / vt[unit])
+                add(r + grp.offset, c_vi[unit], v * vi[unit] / vt[unit])
+                r, c, v = _triplets(bank.defd_dx)
+                unit = u_[r]
+                add(i_eq[unit], c + grp.offset, v / mach.td0[unit])
+        # network rows: g = Y V - C I_gen + I_load
+        r_re = nx + self.bus
+        r_im = nx + nb + self.bus
+        for col, kr, ki in ((i_dl, "ir_delta", "ii_delta"), (i_ed, "ir_ed", "ii_ed"),
+                            (i_eq, "ir_eq", "ii_eq"), (c_vr, "ir_vr", "ii_vr"),
+                            (c_vi, "ir_vi", "ii_vi")):
+            add(r_re, col, -p[kr])
+            add(r_im, col, -p[ki])
+        add(self._y_rows, self._y_cols, self._y_vals)
+        if self.loads.has_nonlinear:
+            b = self.loads.nl_buses
+            _, _, drr, dri, dir_, dii = self.loads.currents(vr_all[b], vi_all[b])
+            add(nx + b, nx + b, drr)
+            add(nx + b, nx + nb + b, dri)
+            add(nx + nb + b, nx + b, dir_)
+            add(nx + nb + b, nx + nb + b, dii)
+        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+
+    def begin_step(self, x: np.ndarray, y: np.ndarray) -> None:
+        """Probe the exciter banks' non-windup limits (through bank.clamp, so the banks stay
+        the one place for their limit logic) at the start of a step: box limits lo <= x <= hi
+        per state, ±inf where a state is free. A K_C I_FD-dependent limit is taken at the
+        step's start."""
+        if not self.groups:
+            self._limits = None
+            return
+        st = self.stator(x, y)
+        ifd = self.mach.field_current(st, x[3 * self.m:4 * self.m])
+        lo = np.full(self.nx, -np.inf)
+        hi = np.full(self.nx, np.inf)
+        big = 1e30
+        for grp in self.groups:
+            sl = slice(grp.offset, grp.offset + grp.bank.n_states)
+            i_u = ifd[grp.units]
+            up = grp.bank.clamp(np.full(grp.bank.n_states, big), i_u)
+            down = grp.bank.clamp(np.full(grp.bank.n_states, -big), i_u)
+            hi[sl] = np.where(up < big, up, np.inf)
+            lo[sl] = np.where(down > -big, down, -np.inf)
+        self._limits = (lo, hi)
+
+    def project(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """x put inside the limits probed by begin_step, and per state the limit it sits at
+        (-1 lower, +1 upper, 0 free); spm_sim.dae decides whether to hold it there."""
+        lim = getattr(self, "_limits", None)
+        if lim is None:
+            if not self.groups:
+                return x, None
+            self.begin_step(x, y)
+            lim = self._limits
+        lo, hi = lim
+        x = np.minimum(np.maximum(x, lo), hi)
+        return x, (x >= hi).astype(np.int8) - (x <= lo).astype(np.int8)
+
+    def outputs(self, x: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-machine outputs: P_e, Q_e, V_t, θ_t, E_fd, I_fd."""
+        st = self.stator(x, y)
+        vr, vi = self.terminal(y)
+        _, _, _, eq = self.split(x)
+        return {"pe": st.pe, "qe": st.qe, "vt": np.hypot(vr, vi), "theta": np.arctan2(vi, vr),
+                "efd": self.efd(x), "ifd": self.mach.field_current(st, eq)}
+
+
+def _triplets(mat: sp.spmatrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, cols, values) of a sparse matrix, stored entries included (fixed pattern)."""
+    if not sp.isspmatrix_csr(mat):
+        mat = sp.csr_matrix(mat)
+    rows = np.repeat(np.arange(mat.shape[0]), np.diff(mat.indptr))
+    return rows, mat.indices, mat.data

@@ -1,0 +1,67 @@
+"""Reads the live ROS graph and prints it as JSON (run as its own process, in the run's domain).
+
+  python ros_graph_probe.py graph N            wait until N controller nodes are visible,
+                                               print every node's subscriptions and publishers
+  python ros_graph_probe.py wrong-command J K  publish on machine J's command topic a command
+                                               that claims to be machine K's (must be refused)
+"""
+
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+from spm_msgs.msg import ExcitationCommand
+
+from spm_sim import topics
+from spm_sim.runtime.qos import COMMAND_QOS
+
+
+def graph(node: Node, expected: int) -> dict:
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.2)
+        names = node.get_node_names_and_namespaces()
+        controllers = [(n, ns) for n, ns in names if n == "controller"]
+        if len(controllers) >= expected:
+            break
+    out = {}
+    for name, ns in node.get_node_names_and_namespaces():
+        key = f"{ns.rstrip('/')}/{name}"
+        out[key] = {
+            "subscriptions": sorted(t for t, _ in
+                                    node.get_subscriber_names_and_types_by_node(name, ns)),
+            "publishers": sorted(t for t, _ in
+                                 node.get_publisher_names_and_types_by_node(name, ns)),
+        }
+    return out
+
+
+def wrong_command(node: Node, topic_machine: int, claimed: int) -> dict:
+    pub = node.create_publisher(ExcitationCommand, topics.command_topic(topic_machine),
+                                COMMAND_QOS)
+    deadline = time.monotonic() + 30
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    for step in range(200):  # whatever step the run is at, some of these land in it
+        pub.publish(ExcitationCommand(machine_index=claimed, step=step, u=0.5,
+                                      controller_kind="intruder"))
+        rclpy.spin_once(node, timeout_sec=0.01)
+    return {"matched": pub.get_subscription_count()}
+
+
+def main() -> None:
+    rclpy.init()
+    node = Node("graph_probe")
+    if sys.argv[1] == "graph":
+        result = graph(node, int(sys.argv[2]))
+    else:
+        result = wrong_command(node, int(sys.argv[2]), int(sys.argv[3]))
+    print(json.dumps(result), flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,236 @@
+"""The distributed system for real: 1 simulator + 54 controller processes + recorder on
+loopback, through the project's launcher, each test on its own random ROS domain."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader
+
+from aec_node.offline import run_closed_loop
+from spm_sim import topics
+from spm_sim.paths import config_dir
+from spm_sim.runtime.dds import random_domain_id, ros_environment
+from spm_sim.scenario import load_scenario
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+HERE = Path(__file__).resolve().parent
+SCENARIO = "s2_fault_bus1"
+T_END = 0.6  # fault at 0.2 s, cleared at 0.45 s
+N_MACHINES = 54
+PARAMS = config_dir() / "controllers.yaml"
+
+
+def launcher(*args: str) -> list[str]:
+    return [sys.executable, "-m", "spm_sim.runtime.launcher", *args]
+
+
+def processes_in_domain(domain: int) -> list[int]:
+    """PIDs of live processes whose environment has this ROS_DOMAIN_ID (ours, by construction)."""
+    needle = f"ROS_DOMAIN_ID={domain}".encode()
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if needle in (entry / "environ").read_bytes().split(b"\0"):
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
+def fastdds_shm_files() -> set[str]:
+    return {p.name for p in Path("/dev/shm").glob("fast*")}
+
+
+def read_topic(path: Path, topic: str) -> list:
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
+
+
+@pytest.fixture(scope="module")
+def completed_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "s2_aec.mcap"
+    domain = random_domain_id(random.Random())
+    shm_before = fastdds_shm_files()
+    result = subprocess.run(
+        launcher(SCENARIO, "--controller", "aec", "--t-end", str(T_END), "--output", str(out),
+                 "--domain-id", str(domain)),
+        capture_output=True, text=True, timeout=900)
+    return {"result": result, "mcap": out, "domain": domain, "shm_before": shm_before}
+
+
+def test_the_54_node_system_completes_the_scenario(completed_run):
+    result = completed_run["result"]
+    assert result.returncode == 0, result.stdout + result.stderr[-4000:]
+    assert "outcome: completed" in result.stdout
+    assert f"steps {round(T_END / 0.01)}," in result.stdout
+    assert "missed deadlines 0," in result.stdout
+
+
+def test_nothing_is_left_running_or_in_shared_memory(completed_run):
+    assert processes_in_domain(completed_run["domain"]) == []
+    assert fastdds_shm_files() <= completed_run["shm_before"]
+
+
+def test_the_recording_is_a_ros2_mcap_an_independent_reader_opens(completed_run):
+    path = completed_run["mcap"]
+    with path.open("rb") as fh:
+        reader = make_reader(fh)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert header.profile == "ros2"
+    assert summary is not None and summary.statistics.message_count > 0
+    assert all(s.encoding == "ros2msg" for s in summary.schemas.values())
+    assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+    assert metadata["spm_aec"]["scenario_name"] == SCENARIO
+    assert metadata["spm_aec"]["controller_kind"] == "aec"
+    with AnyReader([path]) as bag:
+        recorded = {c.topic for c in bag.connections}
+    for j in (1, 27, N_MACHINES):
+        assert topics.measurement_topic(j) in recorded
+        assert topics.command_topic(j) in recorded
+    snapshots = read_topic(path, topics.SNAPSHOT)
+    assert [s.step for s in snapshots] == list(range(round(T_END / 0.01) + 1))
+    assert len(snapshots[0].bus_v) == 118 and len(snapshots[0].omega) == N_MACHINES
+
+
+def test_ros_in_the_loop_gives_the_in_process_numbers(completed_run):
+    snapshots = read_topic(completed_run["mcap"], topics.SNAPSHOT)
+    scenario = load_scenario(SCENARIO)
+    scenario = scenario.with_(t_end=T_END, events=[e for e in scenario.events if e.t <= T_END])
+    reference = run_closed_loop(scenario, PARAMS, kinds=["aec"] * N_MACHINES)
+    ros = {name: np.array([getattr(s, name) for s in snapshots])
+           for name in ("omega", "bus_v", "e_fd", "u", "q_e")}
+    assert ros["u"].shape == reference.u.shape
+    assert np.abs(ros["u"]).max() > 1e-4  # the controllers did act
+    for name in ros:
+        np.testing.assert_allclose(ros[name], getattr(reference, name), rtol=0, atol=1e-9,
+                                   err_msg=name)
+
+
+def wait_for_line(path: Path, text: str, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def probe(env: dict[str, str], *args: str) -> dict:
+    out = subprocess.run([sys.executable, str(HERE / "ros_graph_probe.py"), *args], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_local_information_graph_intruder_refused_and_ctrl_c_leaves_a_complete_file(tmp_path):
+    out = tmp_path / "long.mcap"
+    domain = random_domain_id(random.Random())
+    env = ros_environment(domain)
+    run = subprocess.Popen(launcher(SCENARIO, "--t-end", "30", "--output", str(out),
+                                    "--domain-id", str(domain)),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for_line(out.with_suffix(".logs") / "simulator.log", "running", 300)
+        graph = probe(env, "graph", str(N_MACHINES))
+        intrusion = probe(env, "wrong-command", "5", "6")
+    finally:
+        run.send_signal(signal.SIGINT)
+        stdout, stderr = run.communicate(timeout=180)
+    assert run.returncode == 130, stdout + stderr[-3000:]
+    controllers = {k: v for k, v in graph.items() if k.endswith("/controller")}
+    assert len(controllers) == N_MACHINES
+    standard_subs = {topics.CLOCK, "/parameter_events"}
+    standard_pubs = {"/rosout", "/parameter_events"}
+    for j in range(1, N_MACHINES + 1):
+        node = controllers[f"{topics.machine_namespace(j)}/controller"]
+        assert set(node["subscriptions"]) - standard_subs == {topics.measurement_topic(j)}
+        assert set(node["publishers"]) - standard_pubs == {
+            topics.command_topic(j), topics.controller_status_topic(j)}
+    assert intrusion["matched"] >= 1
+    # interrupted mid-run, the file is still complete (summary written) and readable
+    with out.open("rb") as fh:
+        assert make_reader(fh).get_summary() is not None
+    statuses = read_topic(out, topics.STATUS)
+    assert any(5 in s.rejected_now for s in statuses), "wrong-index command not refused"
+    snapshots = read_topic(out, topics.SNAPSHOT)
+    assert len(snapshots) > 10
+    assert max(abs(s.u[4]) for s in snapshots) < 0.5  # the intruder's u never applied
+    assert processes_in_domain(domain) == []
+
+
+def test_a_killed_controller_is_detected_and_a_restarted_one_rejoins(tmp_path):
+    out = tmp_path / "kill.mcap"
+    domain = random_domain_id(random.Random())
+    run = subprocess.Popen(launcher(SCENARIO, "--controller", "none", "--t-end", "4",
+                                    "--deadline", "0.2", "--output", str(out),
+                                    "--domain-id", str(domain)),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sim_log = out.with_suffix(".logs") / "simulator.log"
+    restarted = None
+    try:
+        assert wait_for_line(sim_log, "running", 300)
+        victim = next(p for p in processes_in_domain(domain)
+                      if b"machine_index:=7\0" in Path(f"/proc/{p}/cmdline").read_bytes())
+        cmdline = Path(f"/proc/{victim}/cmdline").read_bytes().split(b"\0")[:-1]
+        environ = dict(kv.split(b"=", 1) for kv in
+                       Path(f"/proc/{victim}/environ").read_bytes().split(b"\0") if b"=" in kv)
+        os.kill(victim, signal.SIGKILL)
+        assert wait_for_line(sim_log, "machine 7: controller lost", 60)
+        restarted = subprocess.Popen([c.decode() for c in cmdline],
+                                     env={k.decode(): v.decode() for k, v in environ.items()},
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        assert wait_for_line(sim_log, "machine 7: controller answered again", 120)
+        stdout, stderr = run.communicate(timeout=600)
+    finally:
+        if run.poll() is None:
+            run.send_signal(signal.SIGINT)
+            run.communicate(timeout=180)
+        if restarted is not None and restarted.poll() is None:
+            restarted.send_signal(signal.SIGINT)
+            restarted.wait(timeout=60)
+    assert run.returncode == 0, stdout + stderr[-3000:]
+    assert "outcome: completed" in stdout
+    statuses = read_topic(out, topics.STATUS)
+    assert statuses[-1].missed_deadlines > 0
+    assert any(7 in s.missed_now for s in statuses)
+    assert processes_in_domain(domain) == []
+
+
+def test_a_bad_parameters_file_is_a_clear_error_and_starts_nothing(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    aec:\n      c1: [oops\n")
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("/**:\n  ros__parameters:\n    aec:\n      c_1: 2.0\n")
+    for path in (bad, typo):
+        result = subprocess.run(launcher(SCENARIO, "--params", str(path), "--output",
+                                         str(tmp_path / "never.mcap")),
+                                capture_output=True, text=True, timeout=300)
+        assert result.returncode == 2
+        assert str(path) in result.stderr
+        assert not (tmp_path / "never.logs").exists()
+    assert "c_1" in result.stderr
+
+
+def test_a_controller_for_a_machine_that_does_not_exist_refuses_to_start(ros_env):
+    result = subprocess.run(
+        [sys.executable, "-m", "aec_node.node", "--ros-args", "-p", "machine_index:=60",
+         "-p", "n_machines:=54"], env=ros_env, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert "machine_index" in result.stderr and "1..54" in result.stderr
