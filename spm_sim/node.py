@@ -28,6 +28,7 @@ from spm_msgs.msg import (
     SimulatorStatus,
     SystemSnapshot,
 )
+from std_msgs.msg import Bool
 
 from spm_sim import topics
 from spm_sim.runtime.convert import measurement_messages, sim_time, snapshot_message
@@ -106,6 +107,8 @@ class SimulatorNode(Node):
         self.resend_s = self._positive("resend_s", 0.5)
         self.realtime_factor = self._positive("realtime_factor", 1.0)
         self.expect_commands = bool(self.declare_parameter("expect_commands", True).value)
+        self.wait_for_recorder = bool(self.declare_parameter("wait_for_recorder", False).value)
+        self.recorder_ready = False
         missing = self._choice("missing_command", runtime.get("missing_command", "hold"),
                                MISSING)
         lost_after = int(self.declare_parameter("lost_after_steps", 5).value)
@@ -151,7 +154,19 @@ class SimulatorNode(Node):
         for j in range(self.m):
             self.create_subscription(ExcitationCommand, topics.command_topic(j + 1),
                                      lambda msg, j=j: self.on_command(j, msg), COMMAND_QOS)
+        if self.wait_for_recorder:
+            self.create_subscription(Bool, topics.RECORDER_READY, self.on_recorder_ready,
+                                     STATUS_QOS)
         self.spin_executor.add_node(self)
+
+    def on_recorder_ready(self, msg: Bool) -> None:
+        self.recorder_ready = bool(msg.data)
+
+    def everyone_ready(self) -> bool:
+        if self.wait_for_recorder and not (self.recorder_ready
+                                           and self.snapshot_pub.get_subscription_count() > 0):
+            return False
+        return not self.expect_commands or self.board.all_answered
 
     # --- commands ---------------------------------------------------------------------------
     def on_command(self, j: int, msg: ExcitationCommand) -> None:
@@ -226,24 +241,26 @@ class SimulatorNode(Node):
             self.spin_executor.spin_once(timeout_sec=min(remaining, 0.05))
 
     def handshake(self) -> bool:
-        """Re-send the step-0 sample until every controller has answered it."""
-        if not self.expect_commands:
-            return True
+        """Re-send the step-0 sample until every controller has answered it (and the recorder,
+        when there is one, has matched every topic)."""
         self.board.open_step()
         give_up = time.monotonic() + self.handshake_timeout_s
         last_report = -1
         while rclpy.ok() and time.monotonic() < give_up:
             self.publish_sample()
-            self.spin_until(time.monotonic() + self.resend_s, lambda: self.board.all_answered)
+            self.spin_until(time.monotonic() + self.resend_s, self.everyone_ready)
             ready = int(self.board.answered.sum())
             if ready != last_report:
                 self.get_logger().info(f"handshake: {ready}/{self.m} controllers ready")
                 self.publish_status(SimulatorStatus.STATE_WAITING, "handshake")
                 last_report = ready
-            if self.board.all_answered:
+            if self.everyone_ready():
                 return True
         missing = [j + 1 for j in np.flatnonzero(~self.board.answered)]
-        self.get_logger().error(f"handshake timed out; no answer from machines {missing}")
+        recorder = " recorder not ready;" if self.wait_for_recorder and not self.recorder_ready \
+            else ""
+        self.get_logger().error(f"handshake timed out;{recorder} no answer from machines "
+                                f"{missing}")
         return False
 
     def collect_commands(self) -> None:

@@ -4,6 +4,7 @@ CLOCK = "/clock"
 SNAPSHOT = "/grid/snapshot"
 EVENTS = "/grid/events"
 STATUS = "/grid/status"
+RECORDER_READY = "/recorder/ready"  # std_msgs/Bool, latched: every topic of the run matched
 
 
 def machine_namespace(machine_index: int) -> str:

@@ -12,6 +12,7 @@ Ctrl-C (the MCAP file is always closed), and prints a summary.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import signal
@@ -169,14 +170,15 @@ def composed_args(plan: RunPlan) -> list[str]:
 
 
 def simulator_args(plan: RunPlan) -> list[str]:
-    args = ["--ros-args"] + ros_param("scenario", str(plan.scenario.source))
+    args = ["--ros-args", *ros_param("scenario", str(plan.scenario.source))]
+    args += ros_param("wait_for_recorder", plan.output is not None)
     for name, value in plan.sim_overrides.items():
         args += ros_param(name, value)
     return args
 
 
 def recorder_args(plan: RunPlan) -> list[str]:
-    args = ["--ros-args"] + ros_param("output", str(plan.output))
+    args = ["--ros-args", *ros_param("output", str(plan.output))]
     args += ros_param("scenario", str(plan.scenario.source))
     args += ros_param("controller_kind", plan.kind_label)
     args += ros_param("parameters_file", str(plan.params_file))
@@ -221,10 +223,8 @@ class ProcessSet:
     def _signal(self, name: str, sig: int) -> None:
         proc = self.procs[name]
         if proc.poll() is None:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(proc.pid, sig)
-            except ProcessLookupError:
-                pass
 
 
 class Progress:

@@ -23,6 +23,7 @@ from mcap.writer import CompressionType, Writer
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from std_msgs.msg import Bool
 
 from spm_sim import topics
 from spm_sim.analysis.bag import METADATA_NAME
@@ -115,12 +116,28 @@ class RecorderNode(Node):
             "software_version": software_version(),
         }
         self.writer = McapRunWriter(Path(output), metadata)
+        self.subscriptions_by_topic = {}
         for topic, type_name, profile in run_topics(n_machines):
             channel = self.writer.add_channel(topic, type_name)
-            self.create_subscription(message_class(type_name), topic,
-                                     lambda data, c=channel: self.on_message(c, data),
-                                     profile, raw=True)
-        self.get_logger().info(f"recording {len(run_topics(n_machines))} topics to {output}")
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                message_class(type_name), topic,
+                lambda data, c=channel: self.on_message(c, data), profile, raw=True)
+        # The simulator waits for this before step 0, so no sample of the run goes unrecorded.
+        self.ready_pub = self.create_publisher(Bool, topics.RECORDER_READY, qos.STATUS_QOS)
+        self.ready = False
+        self.ready_timer = self.create_timer(0.2, self.check_ready)
+        self.get_logger().info(f"recording {len(self.subscriptions_by_topic)} topics to {output}")
+
+    def check_ready(self) -> None:
+        """Ready once every recorded topic has its publisher matched."""
+        unmatched = [t for t, sub in self.subscriptions_by_topic.items()
+                     if sub.get_publisher_count() < 1]
+        if unmatched:
+            return
+        self.ready = True
+        self.ready_pub.publish(Bool(data=True))
+        self.ready_timer.cancel()
+        self.get_logger().info("every topic matched: ready")
 
     @staticmethod
     def _machine_count(scenario) -> int:
