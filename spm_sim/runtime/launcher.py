@@ -55,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where each process's log goes (default: next to the output)")
     p.add_argument("--handshake-timeout", type=float, default=None,
                    help="seconds to wait for every controller to answer step 0")
+    p.add_argument("--stats-json", type=Path, default=None,
+                   help="write the run's measured figures (start-up, steps/s, memory) here")
     return p
 
 
@@ -71,6 +73,7 @@ class RunPlan:
     domain_id: int
     composed: bool
     sim_overrides: dict[str, object] = field(default_factory=dict)
+    stats_path: Path | None = None
 
     @property
     def kind_label(self) -> str:
@@ -113,7 +116,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
             overrides[key] = value
     domain = args.domain_id if args.domain_id is not None else random_domain_id()
     return RunPlan(scenario, kinds, params_file, machine_params, output, log_dir, domain,
-                   args.composed, overrides)
+                   args.composed, overrides, args.stats_json)
 
 
 def executable(name: str) -> list[str]:
@@ -193,6 +196,7 @@ class ProcessSet:
         self.env = env
         self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen] = {}
+        self.memory_mb: dict[str, float] = {}  # PSS sampled once the run is going
         log_dir.mkdir(parents=True, exist_ok=True)
 
     def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
@@ -237,6 +241,7 @@ class Progress:
         self.last_print = 0.0
         self.final = None
         self.running_since: float | None = None
+        self.done_at: float | None = None
 
     def update(self, status) -> None:
         self.last = status
@@ -244,6 +249,7 @@ class Progress:
             self.running_since = time.monotonic()
         if status.state >= 2:
             self.final = status
+            self.done_at = self.done_at or time.monotonic()
         now = time.monotonic()
         if now - self.last_print < (0.2 if self.tty else 5.0) and status.state < 2:
             return
@@ -263,6 +269,17 @@ class Progress:
     def done(self) -> None:
         if self.tty and self.last is not None:
             self.stream.write("\n")
+
+
+def pss_mb(pid: int) -> float:
+    """Proportional set size of a process (shared pages split among their users), MB."""
+    try:
+        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+            if line.startswith("Pss:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
 
 
 def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str]) -> tuple[int, Progress]:
@@ -290,6 +307,8 @@ def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str]) -> tuple[int, P
     try:
         while sim.poll() is None:
             rclpy.spin_once(node, timeout_sec=0.1)
+            if progress.running_since is not None and not procs.memory_mb:
+                procs.memory_mb = {name: pss_mb(p.pid) for name, p in procs.procs.items()}
             for name, proc in procs.procs.items():
                 if name.startswith("controller") and proc.poll() is not None \
                         and name not in reported_dead:
@@ -323,6 +342,29 @@ def summarize(plan: RunPlan, code: int, progress: Progress, wall: float, startup
         lines.append(f"output: {plan.output}")
     lines.append(f"logs: {plan.log_dir}")
     return "\n".join(lines)
+
+
+def write_stats(plan: RunPlan, code: int, progress: Progress, procs: ProcessSet,
+                startup: float, wall: float) -> None:
+    import json
+
+    final = progress.final or progress.last
+    steps = final.step if final is not None else 0
+    running = ((progress.done_at or time.monotonic()) - progress.running_since
+               if progress.running_since else float("nan"))
+    controllers = [v for k, v in procs.memory_mb.items() if k.startswith("controller")]
+    stats = {
+        "scenario": plan.scenario.name, "kind": plan.kind_label, "composed": plan.composed,
+        "recording": plan.output is not None, "exit_code": code, "steps": steps,
+        "missed_deadlines": final.missed_deadlines if final is not None else None,
+        "startup_s": startup, "wall_s": wall, "running_s": running,
+        "steps_per_s": steps / running if running and running == running else float("nan"),
+        "pss_mb": procs.memory_mb,
+        "pss_mb_per_controller_process": sum(controllers) / len(controllers)
+        if controllers else float("nan"),
+    }
+    plan.stats_path.parent.mkdir(parents=True, exist_ok=True)
+    plan.stats_path.write_text(json.dumps(stats, indent=1) + "\n")
 
 
 def launch(plan: RunPlan) -> int:
@@ -362,6 +404,8 @@ def launch(plan: RunPlan) -> int:
     wall = time.monotonic() - t_start
     startup = (progress.running_since or time.monotonic()) - t_start
     print(summarize(plan, code, progress, wall, startup), flush=True)
+    if plan.stats_path:
+        write_stats(plan, code, progress, procs, startup, wall)
     if interrupted:
         return 130
     return code
