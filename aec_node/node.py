@@ -136,11 +136,26 @@ class ControllerNode(Node):
         self.status_pub.publish(status)
 
 
+LEAN_FLAG = "--no-parameter-services"  # before --ros-args; the launcher passes it
+
+
+def lean_requested(args: list[str] | None) -> bool:
+    """Whether the node should skip its parameter services.
+
+    Each rclpy node offers six parameter services (twelve DDS endpoints). With 56
+    participants on one host, discovering those endpoints is most of the start-up CPU, and a
+    launched run never changes a controller's parameters while it runs.
+    """
+    from rclpy.utilities import remove_ros_args
+
+    return LEAN_FLAG in remove_ros_args(sys.argv if args is None else args)
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of `ros2 run spm_aec controller`."""
     rclpy.init(args=args)
     try:
-        node = ControllerNode()
+        node = ControllerNode(start_parameter_services=not lean_requested(args))
     except (ValueError, TypeError) as exc:
         rclpy.logging.get_logger("controller").error(f"bad configuration: {exc}")
         rclpy.try_shutdown()
@@ -172,8 +187,10 @@ def main_composed(args: list[str] | None = None) -> int:
             "use_sim_time", Parameter("use_sim_time", value=False)).value
         if not machines:
             raise ValueError("parameter machines (list of 1-based machine indices) is empty")
+        lean = lean_requested(args)
         nodes = [ControllerNode(
             namespace=topics.machine_namespace(j), use_global_arguments=False,
+            start_parameter_services=not lean,
             parameter_overrides=[Parameter(k, value=v) for k, v in shared.items()]
             + [Parameter("machine_index", value=j), Parameter("use_sim_time", value=use_sim_time)],
         ) for j in machines]

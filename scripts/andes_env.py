@@ -76,13 +76,17 @@ def andes_version(python: Path) -> str | None:
     """The ANDES version importable by ``python``, or None."""
     if not python.exists():
         return None
-    proc = subprocess.run(
-        [str(python), "-c", "import andes, sys; sys.stdout.write(andes.__version__)"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    try:
+        proc = subprocess.run(
+            [str(python), "-c", "import andes, sys; sys.stdout.write(andes.__version__)"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError) as exc:
+        log.warning("cannot run %s: %s", python, exc)
+        return None
     return proc.stdout.strip() if proc.returncode == 0 else None
 
 
@@ -356,8 +360,11 @@ def prepare_oracle(timeout: float = 600.0) -> float:
     python = ensure_andes_env()
     t0 = time.perf_counter()
     with _venv_lock(venv_dir()):  # one code generation into ~/.andes at a time
-        proc = subprocess.run([str(python), str(ORACLE), "--prepare"], capture_output=True,
-                              text=True, timeout=timeout, check=False)
+        try:
+            proc = subprocess.run([str(python), str(ORACLE), "--prepare"],
+                                  capture_output=True, text=True, timeout=timeout, check=False)
+        except subprocess.TimeoutExpired as exc:
+            raise AndesEnvError(f"ANDES code generation took more than {timeout} s") from exc
     if proc.returncode != 0:
         raise AndesEnvError(f"andes_oracle.py --prepare failed:\n{proc.stderr[-3000:]}")
     return time.perf_counter() - t0

@@ -20,6 +20,10 @@ def software_version() -> str:
 SUBCOMMANDS = {
     "run": ("spm_sim.runtime.launcher", "run a scenario: simulator + one controller per machine"),
     "analyze": ("spm_sim.analysis.cli", "analyze recorded MCAP runs"),
+    "evaluate": ("spm_sim.analysis.evaluate",
+                 "the paper's evaluation: S1-S3 x aec/rnc/none runs and docs/evaluation.md"),
+    "replay": ("spm_sim.runtime.replay",
+               "replay a recorded run into live controllers, compare their commands"),
 }
 
 

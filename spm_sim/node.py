@@ -31,7 +31,12 @@ from spm_msgs.msg import (
 from std_msgs.msg import Bool
 
 from spm_sim import topics
-from spm_sim.runtime.convert import measurement_messages, sim_time, snapshot_message
+from spm_sim.runtime.convert import (
+    fill_measurements,
+    measurement_messages,
+    sim_time,
+    snapshot_message,
+)
 from spm_sim.runtime.qos import (
     CLOCK_QOS,
     COMMAND_QOS,
@@ -119,7 +124,9 @@ class SimulatorNode(Node):
         self.sim = Simulator(scenario)
         self.m = self.sim.n_machines
         self.board = CommandBoard(self.m, missing, max(1, lost_after))
-        self.frame_ids = [topics.machine_namespace(j + 1).lstrip("/") for j in range(self.m)]
+        self.measurement_msgs = measurement_messages(
+            self.sim.machine_buses, [topics.machine_namespace(j + 1).lstrip("/")
+                                     for j in range(self.m)])
         self.events_published = 0
         self.wall_start = time.monotonic()
         self.step_wall_ms = 0.0
@@ -189,9 +196,8 @@ class SimulatorNode(Node):
     def publish_sample(self) -> None:
         stamp = sim_time(self.sim.t)
         self.clock_pub.publish(Clock(clock=stamp))
-        for pub, msg in zip(self.measurement_pubs,
-                            measurement_messages(self.sim.measurements(), self.frame_ids),
-                            strict=True):
+        fill_measurements(self.measurement_msgs, self.sim.measurements())
+        for pub, msg in zip(self.measurement_pubs, self.measurement_msgs, strict=True):
             pub.publish(msg)
 
     def publish_snapshot(self) -> None:

@@ -4,6 +4,8 @@
                                                print every node's subscriptions and publishers
   python ros_graph_probe.py wrong-command J K  publish on machine J's command topic a command
                                                that claims to be machine K's (must be refused)
+  python ros_graph_probe.py bad-measurement J  send machine J's controller a valid measurement,
+                                               then one with NaN, print both answers
 """
 
 import json
@@ -12,7 +14,7 @@ import time
 
 import rclpy
 from rclpy.node import Node
-from spm_msgs.msg import ExcitationCommand
+from spm_msgs.msg import ExcitationCommand, MachineMeasurement
 
 from spm_sim import topics
 from spm_sim.runtime.qos import COMMAND_QOS
@@ -51,11 +53,34 @@ def wrong_command(node: Node, topic_machine: int, claimed: int) -> dict:
     return {"matched": pub.get_subscription_count()}
 
 
+def bad_measurement(node: Node, j: int) -> dict:
+    """A valid sample (the controller takes it as its equilibrium), then a NaN one."""
+    from spm_sim.runtime.qos import MEASUREMENT_QOS
+
+    answers: dict[int, ExcitationCommand] = {}
+    node.create_subscription(ExcitationCommand, topics.command_topic(j),
+                             lambda m: answers.setdefault(m.step, m), COMMAND_QOS)
+    pub = node.create_publisher(MachineMeasurement, topics.measurement_topic(j), MEASUREMENT_QOS)
+    good = MachineMeasurement(machine_index=j, step=0, v_t=1.0, delta_rel=0.3, omega=0.0,
+                              p_e=1.0, q_e=0.2, e_q_prime=1.05, e_fd=1.8)
+    bad = MachineMeasurement(machine_index=j, step=1, v_t=float("nan"), delta_rel=0.3,
+                             omega=0.0, p_e=1.0, q_e=0.2, e_q_prime=1.2, e_fd=1.8)
+    deadline = time.monotonic() + 60
+    for msg in (good, bad):
+        while msg.step not in answers and time.monotonic() < deadline:
+            pub.publish(msg)  # re-sent until answered: the controller answers repeats from cache
+            rclpy.spin_once(node, timeout_sec=0.2)
+    return {str(k): {"u": v.u, "status": v.status, "rejected": v.rejected_inputs}
+            for k, v in answers.items()}
+
+
 def main() -> None:
     rclpy.init()
     node = Node("graph_probe")
     if sys.argv[1] == "graph":
         result = graph(node, int(sys.argv[2]))
+    elif sys.argv[1] == "bad-measurement":
+        result = bad_measurement(node, int(sys.argv[2]))
     else:
         result = wrong_command(node, int(sys.argv[2]), int(sys.argv[3]))
     print(json.dumps(result), flush=True)

@@ -30,6 +30,7 @@ SCENARIO = "s2_fault_bus1"
 T_END = 0.6  # fault at 0.2 s, cleared at 0.45 s
 N_MACHINES = 54
 PARAMS = config_dir() / "controllers.yaml"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def launcher(*args: str) -> list[str]:
@@ -164,7 +165,8 @@ def test_local_information_graph_intruder_refused_and_ctrl_c_leaves_a_complete_f
         assert set(node["publishers"]) - standard_pubs == {
             topics.command_topic(j), topics.controller_status_topic(j)}
     assert intrusion["matched"] >= 1
-    # interrupted mid-run, the file is still complete (summary written) and readable
+    # interrupted mid-run, the file is still complete (summary and footer) and readable
+    assert out.read_bytes().endswith(MCAP_MAGIC)
     with out.open("rb") as fh:
         assert make_reader(fh).get_summary() is not None
     statuses = read_topic(out, topics.STATUS)
@@ -179,7 +181,7 @@ def test_a_killed_controller_is_detected_and_a_restarted_one_rejoins(tmp_path):
     out = tmp_path / "kill.mcap"
     domain = random_domain_id(random.Random())
     run = subprocess.Popen(launcher(SCENARIO, "--controller", "none", "--t-end", "4",
-                                    "--deadline", "0.2", "--output", str(out),
+                                    "--deadline", "0.2", "--output", str(out), "--spawn", "exec",
                                     "--domain-id", str(domain)),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sim_log = out.with_suffix(".logs") / "simulator.log"
@@ -234,3 +236,42 @@ def test_a_controller_for_a_machine_that_does_not_exist_refuses_to_start(ros_env
          "-p", "n_machines:=54"], env=ros_env, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
     assert "machine_index" in result.stderr and "1..54" in result.stderr
+
+
+def test_a_nan_measurement_leaves_a_live_controller_holding_its_last_output(ros_env, processes):
+    processes.start([sys.executable, "-m", "aec_node.node", "--ros-args",
+                     "-r", "__ns:=/machine_03", "-p", "machine_index:=3"], ros_env)
+    answers = probe(ros_env, "bad-measurement", "3")
+    assert set(answers) == {"0", "1"}
+    assert answers["0"]["status"] == 0 and answers["0"]["rejected"] == 0
+    assert answers["1"]["status"] == 1  # STATUS_HELD
+    assert answers["1"]["u"] == answers["0"]["u"]
+    assert answers["1"]["rejected"] == 1
+
+
+def test_a_killed_recorder_leaves_every_complete_chunk_readable(tmp_path):
+    from spm_sim.analysis.bag import read_run
+
+    out = tmp_path / "killed.mcap"
+    domain = random_domain_id(random.Random())
+    run = subprocess.Popen(launcher(SCENARIO, "--controller", "none", "--composed",
+                                    "--t-end", "60", "--output", str(out),
+                                    "--domain-id", str(domain)),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for_line(out.with_suffix(".logs") / "simulator.log", "running", 300)
+        time.sleep(8)  # a few MiB: several chunks written
+        recorder = next(p for p in processes_in_domain(domain)
+                        if b"output:=" in Path(f"/proc/{p}/cmdline").read_bytes())
+        os.kill(recorder, signal.SIGKILL)
+    finally:
+        run.send_signal(signal.SIGINT)
+        run.communicate(timeout=180)
+    # the writer never finished: no footer, so the file does not end with the MCAP magic
+    assert not out.read_bytes().endswith(MCAP_MAGIC)
+    recovered = read_run(out, allow_incomplete=True)
+    assert not recovered.complete
+    steps = len(recovered.t)
+    assert steps > 20
+    assert np.all(np.diff(recovered.t) > 0)
+    assert processes_in_domain(domain) == []

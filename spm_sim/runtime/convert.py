@@ -21,20 +21,27 @@ def seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec / NS_PER_S
 
 
-def measurement_messages(meas: MeasurementSet, frame_ids: list[str]) -> list[MachineMeasurement]:
-    stamp = sim_time(meas.t)
-    out = []
-    for j in range(len(meas)):
+def measurement_messages(buses, frame_ids: list[str]) -> list[MachineMeasurement]:
+    """One reusable message per machine with its fixed fields set (see fill_measurements)."""
+    msgs = []
+    for j, (bus, frame_id) in enumerate(zip(buses, frame_ids, strict=True)):
         msg = MachineMeasurement()
-        msg.header.stamp = stamp
-        msg.header.frame_id = frame_ids[j]
+        msg.header.frame_id = frame_id
         msg.machine_index = j + 1
-        msg.bus = int(meas.buses[j])
+        msg.bus = int(bus)
+        msgs.append(msg)
+    return msgs
+
+
+def fill_measurements(msgs: list[MachineMeasurement], meas: MeasurementSet) -> None:
+    """Write sample meas into the messages (rclpy serializes at publish: reuse is safe)."""
+    stamp = sim_time(meas.t)
+    columns = [(name, getattr(meas, name).tolist()) for name in LocalMeasurement.QUANTITIES]
+    for j, msg in enumerate(msgs):
+        msg.header.stamp = stamp
         msg.step = meas.step
-        for name in LocalMeasurement.QUANTITIES:
-            setattr(msg, name, float(getattr(meas, name)[j]))
-        out.append(msg)
-    return out
+        for name, values in columns:
+            setattr(msg, name, values[j])
 
 
 def local_measurement(msg: MachineMeasurement) -> LocalMeasurement:

@@ -55,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where each process's log goes (default: next to the output)")
     p.add_argument("--handshake-timeout", type=float, default=None,
                    help="seconds to wait for every controller to answer step 0")
+    p.add_argument("--spawn", choices=("fork", "exec"), default="fork",
+                   help="controller processes forked from a pre-imported server (fast start-up, "
+                        "default) or each started as `ros2 run spm_aec controller` would")
     p.add_argument("--stats-json", type=Path, default=None,
                    help="write the run's measured figures (start-up, steps/s, memory) here")
     return p
@@ -74,6 +77,7 @@ class RunPlan:
     composed: bool
     sim_overrides: dict[str, object] = field(default_factory=dict)
     stats_path: Path | None = None
+    spawn: str = "fork"
 
     @property
     def kind_label(self) -> str:
@@ -116,7 +120,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
             overrides[key] = value
     domain = args.domain_id if args.domain_id is not None else random_domain_id()
     return RunPlan(scenario, kinds, params_file, machine_params, output, log_dir, domain,
-                   args.composed, overrides, args.stats_json)
+                   args.composed, overrides, args.stats_json, args.spawn)
 
 
 def executable(name: str) -> list[str]:
@@ -145,10 +149,12 @@ def ros_param(name: str, value: object) -> list[str]:
 
 def controller_args(plan: RunPlan, j: int) -> list[str]:
     """ROS arguments of machine j's (1-based) controller."""
+    from aec_node.node import LEAN_FLAG
     from spm_sim import topics
 
-    args = ["--ros-args", "-r", f"__ns:={topics.machine_namespace(j)}", "-r", "__node:=controller",
-            "--params-file", str(plan.params_file)]
+    args = [LEAN_FLAG, "--ros-args", "-r", f"__ns:={topics.machine_namespace(j)}",
+            "-r", "__node:=controller", "--params-file", str(plan.params_file)]
+    args += ros_param("start_type_description_service", False)
     args += ros_param("machine_index", j) + ros_param("n_machines", len(plan.kinds))
     args += ros_param("kind", plan.kinds[j - 1])
     args += ros_param("dt_control", float(plan.scenario.dt_control))
@@ -159,10 +165,13 @@ def controller_args(plan: RunPlan, j: int) -> list[str]:
 
 
 def composed_args(plan: RunPlan) -> list[str]:
+    from aec_node.node import LEAN_FLAG
+
     kinds = sorted(set(plan.kinds))
     if len(kinds) != 1:
         raise ValueError("composed mode needs one controller kind for all machines")
-    args = ["--ros-args", "-r", "__node:=controllers", "--params-file", str(plan.params_file)]
+    args = [LEAN_FLAG, "--ros-args", "-r", "__node:=controllers",
+            "--params-file", str(plan.params_file)]
     args += ["-p", f"machines:=[{','.join(str(j) for j in range(1, len(plan.kinds) + 1))}]"]
     args += ros_param("kind", kinds[0]) + ros_param("n_machines", len(plan.kinds))
     args += ros_param("dt_control", float(plan.scenario.dt_control))
@@ -189,13 +198,40 @@ def recorder_args(plan: RunPlan) -> list[str]:
     return args
 
 
+class ForkedProcess:
+    """A controller process forked by the zygote (spm_sim.runtime.zygote), watched by pid."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                state = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            except (OSError, IndexError):
+                state = "gone"
+            if state in ("Z", "X", "gone"):
+                self.returncode = -1  # the zygote reaps it; its exit code is in its log
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0)
+            time.sleep(0.05)
+        return self.returncode or 0
+
+
 class ProcessSet:
     """Child processes, each in its own process group, logs to files; ended by pid."""
 
     def __init__(self, env: dict[str, str], log_dir: Path) -> None:
         self.env = env
         self.log_dir = log_dir
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, subprocess.Popen | ForkedProcess] = {}
+        self.zygote: subprocess.Popen | None = None
         self.memory_mb: dict[str, float] = {}  # PSS sampled once the run is going
         log_dir.mkdir(parents=True, exist_ok=True)
 
@@ -206,6 +242,30 @@ class ProcessSet:
         log.close()
         self.procs[name] = proc
         return proc
+
+    def start_forked(self, jobs: list[tuple[str, list[str]]]) -> None:
+        """Start controller processes through one fork server (see spm_sim.runtime.zygote)."""
+        import json
+
+        self.zygote = subprocess.Popen(
+            [sys.executable, "-m", "spm_sim.runtime.zygote"], env=self.env, text=True,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            stderr=(self.log_dir / "zygote.log").open("w"), start_new_session=True)
+        for name, args in jobs:
+            job = {"name": name, "args": args, "log": str(self.log_dir / f"{name}.log")}
+            self.zygote.stdin.write(json.dumps(job) + "\n")
+            self.zygote.stdin.flush()
+            answer = json.loads(self.zygote.stdout.readline())
+            self.procs[name] = ForkedProcess(int(answer["pid"]))
+        self.zygote.stdin.close()
+
+    def close_zygote(self) -> None:
+        if self.zygote is not None:
+            try:
+                self.zygote.wait(timeout=STOP_GRACE_S)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.zygote.pid, signal.SIGKILL)
+                self.zygote.wait()
 
     def running(self, prefix: str = "") -> list[str]:
         return [n for n, p in self.procs.items() if n.startswith(prefix) and p.poll() is None]
@@ -381,6 +441,9 @@ def launch(plan: RunPlan) -> int:
             procs.start("recorder", executable("recorder") + recorder_args(plan))
         if plan.composed:
             procs.start("controllers", executable("controller_composed") + composed_args(plan))
+        elif plan.spawn == "fork":
+            procs.start_forked([(f"controller_{j:02d}", controller_args(plan, j))
+                                for j in range(1, len(plan.kinds) + 1)])
         else:
             for j in range(1, len(plan.kinds) + 1):
                 procs.start(f"controller_{j:02d}", executable("controller")
@@ -399,6 +462,7 @@ def launch(plan: RunPlan) -> int:
         procs.stop(procs.running("controller"))
         time.sleep(0.5)  # let the recorder take the last messages
         procs.stop(procs.running("recorder"))
+        procs.close_zygote()
         remove_stale_fastdds_segments()
         signal.signal(signal.SIGINT, previous)
     wall = time.monotonic() - t_start

@@ -1,0 +1,659 @@
+"""The paper's evaluation in one command: S1-S3 × aec/rnc/none through the ROS system.
+
+    spm_aec evaluate [--out docs] [--runs-dir runs/eval] [--t-end S] [--scenarios ...]
+                     [--kinds ...] [--reuse] [--composed]
+
+Each run is one call of the launcher (``python -m spm_sim.runtime.launcher SCENARIO
+--controller KIND --output RUNS_DIR/<scenario>_<kind>.mcap``), one at a time, as a
+subprocess: every run gets fresh processes and its own random ROS_DOMAIN_ID. A run that
+diverges (simulator exit code 3) is a result (reported as unstable), not a failure. The
+recorded MCAP files are then analysed with spm_sim.analysis (indices: docs/metrics.md) and
+the report is written to OUT/evaluation.md with its figures, summary.json and summary.csv
+in OUT/evaluation/: our Table II next to the paper's (report.PAPER_TABLE_II), the runs'
+outcomes, and where and why the results differ from the paper.
+
+Exit status: 0 every run gave a result, 1 some run failed (no usable recording; the report
+covers the others), 2 bad options or runs that cannot be compared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+from spm_sim.analysis.bag import Run, RunFileError, RunMismatchError, check_same_scenario, read_run
+from spm_sim.analysis.metrics import INDICES, OUTPUT_LABELS, OUTPUTS, IndexSettings
+from spm_sim.analysis.report import (
+    CONTROLLER_LABELS,
+    INDEX_LABELS,
+    PAPER_SCENARIOS,
+    PAPER_TABLE_II,
+    ComparisonCell,
+    RunSummary,
+    analyze_run,
+    compare_scenario,
+    markdown_report,
+    paper_scenario,
+    write_outputs,
+)
+from spm_sim.runtime.replay import free_domain_id
+
+LOG = logging.getLogger("spm_aec.evaluate")
+
+SCENARIOS = ("s1_line_outage", "s2_fault_bus1", "s3_multiple_faults")
+KINDS = ("aec", "rnc", "none")
+REPORT_NAME = "evaluation.md"
+FIGURE_DIR = "evaluation"
+# Simulator exit codes (spm_sim/node.py); the launcher returns the simulator's code.
+EXIT_COMPLETED, EXIT_DIVERGED = 0, 3
+LAUNCH_OUTCOMES = {0: "completed", 2: "configuration error", 3: "diverged",
+                   4: "handshake failed", 130: "interrupted"}
+STOP_GRACE_S = 60.0  # the launcher itself gives its 54 children 20 s per group
+
+
+# ----------------------------------------------------------------------------- options
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="spm_aec evaluate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("docs"),
+                   help="report directory: OUT/evaluation.md, OUT/evaluation/*.png "
+                        "(default: docs)")
+    p.add_argument("--runs-dir", type=Path, default=Path("runs/eval"),
+                   help="where the MCAP files go (default: runs/eval)")
+    p.add_argument("--t-end", type=float, default=None,
+                   help="override the scenarios' horizon, s (default: theirs, 10 s)")
+    p.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), metavar="SCENARIO",
+                   help=f"scenario names or files (default: {' '.join(SCENARIOS)})")
+    p.add_argument("--kinds", nargs="+", default=list(KINDS), choices=KINDS,
+                   help="controller kinds (default: aec rnc none)")
+    p.add_argument("--reuse", action="store_true",
+                   help="skip runs whose MCAP file already exists (and is complete)")
+    p.add_argument("--composed", action="store_true",
+                   help="all controllers as nodes of one process (launcher --composed)")
+    p.add_argument("--params", default=None,
+                   help="controllers' parameters file (default: the launcher's, "
+                        "config/controllers.yaml)")
+    p.add_argument("--deadline", type=float, default=None, metavar="S",
+                   help="simulator's per-step wall-clock deadline for the commands, s "
+                        "(launcher --deadline; default: the scenario's, 2 s)")
+    p.add_argument("--run-timeout", type=float, default=None, metavar="S",
+                   help="stop a run that takes longer than S wall-clock seconds")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    return p
+
+
+# ----------------------------------------------------------------------------- running
+@dataclass
+class RunRecord:
+    """One (scenario, controller) run of the evaluation and how it went."""
+
+    scenario: str  # as given (name or file)
+    kind: str
+    path: Path
+    exit_code: int | None = None  # launcher exit code; None when not launched (reused)
+    wall_s: float | None = None
+    reused: bool = False
+    summary: RunSummary | None = None
+    error: str = ""
+    launcher_summary: list[str] = field(default_factory=list)
+    held: int = 0  # machine steps where the plant held another u than the one commanded
+    max_held_du: float = 0.0  # largest |u applied - u commanded| over those
+
+    @property
+    def name(self) -> str:
+        return f"{Path(self.scenario).stem}/{self.kind}"
+
+    @property
+    def has_result(self) -> bool:
+        return self.summary is not None
+
+    @property
+    def outcome(self) -> str:
+        """completed | diverged (a result: unstable) | failed: <why>."""
+        if self.summary is not None:
+            if self.summary.stable:
+                return "completed" if self.summary.complete else "completed (incomplete file)"
+            return f"diverged ({self.summary.final_state or 'non-finite'})"
+        why = self.error or LAUNCH_OUTCOMES.get(self.exit_code or 0, f"exit {self.exit_code}")
+        return f"failed: {why}"
+
+
+def run_path(runs_dir: Path, scenario: str, kind: str) -> Path:
+    return runs_dir / f"{Path(scenario).stem}_{kind}.mcap"
+
+
+def launcher_command(scenario: str, kind: str, output: Path, t_end: float | None,
+                     composed: bool, params: str | None, domain_id: int,
+                     deadline: float | None = None) -> list[str]:
+    cmd = [sys.executable, "-m", "spm_sim.runtime.launcher", scenario,
+           "--controller", kind, "--output", str(output), "--domain-id", str(domain_id)]
+    if deadline is not None:
+        cmd += ["--deadline", repr(float(deadline))]
+    if t_end is not None:
+        cmd += ["--t-end", repr(float(t_end))]
+    if composed:
+        cmd.append("--composed")
+    if params:
+        cmd += ["--params", str(params)]
+    return cmd
+
+
+def child_environment() -> dict[str, str]:
+    """The launcher finds its executables through the ament index: make sure it sees ours."""
+    env = dict(os.environ)
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """SIGINT (the launcher stops its children and closes the MCAP), then SIGKILL."""
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout=STOP_GRACE_S)
+    except subprocess.TimeoutExpired:
+        LOG.error("launcher %d did not stop: killing it", proc.pid)
+        proc.kill()
+        proc.wait()
+
+
+def launch_run(record: RunRecord, t_end: float | None, composed: bool, params: str | None,
+               timeout: float | None, deadline: float | None = None) -> None:
+    """One launcher subprocess; its output is logged (and kept in RUNS_DIR/<stem>.log)."""
+    record.path.parent.mkdir(parents=True, exist_ok=True)
+    record.path.unlink(missing_ok=True)  # a stale file must not pass for this run's result
+    outcome_path(record.path).unlink(missing_ok=True)
+    cmd = launcher_command(record.scenario, record.kind, record.path, t_end, composed, params,
+                           free_domain_id(), deadline)
+    record.error, record.launcher_summary = "", []
+    LOG.info("$ %s", shlex.join(cmd))
+    log_path = record.path.with_suffix(".log")
+    t0 = time.monotonic()
+    with log_path.open("w") as log:
+        proc = subprocess.Popen(cmd, env=child_environment(), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+                                bufsize=1)
+        try:
+            _follow(proc, log, record, t0, timeout)
+        except KeyboardInterrupt:
+            _stop(proc)
+            raise
+    record.wall_s = time.monotonic() - t0
+    record.exit_code = proc.returncode
+    save_outcome(record)
+
+
+def outcome_path(mcap: Path) -> Path:
+    return mcap.with_suffix(".outcome.json")
+
+
+def save_outcome(record: RunRecord) -> None:
+    """Exit code and wall time next to the MCAP file, so that --reuse can report them."""
+    doc = {"exit_code": record.exit_code, "wall_s": record.wall_s, "error": record.error,
+           "launcher_summary": record.launcher_summary}
+    outcome_path(record.path).write_text(json.dumps(doc, indent=2) + "\n")
+
+
+def load_outcome(record: RunRecord) -> None:
+    path = outcome_path(record.path)
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    record.exit_code = doc.get("exit_code")
+    record.wall_s = doc.get("wall_s")
+    record.error = str(doc.get("error", ""))
+    record.launcher_summary = list(doc.get("launcher_summary", []))
+
+
+def _follow(proc: subprocess.Popen, log, record: RunRecord, t0: float,
+            timeout: float | None) -> None:
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        log.write(line)
+        text = line.rstrip()
+        if text.startswith(("outcome:", "steps ", "start-up", "message:")):
+            record.launcher_summary.append(text)
+        if text:
+            LOG.info("[%s] %s", record.name, text)
+        if timeout is not None and time.monotonic() - t0 > timeout:
+            LOG.error("[%s] no end after %.0f s: stopping it", record.name, timeout)
+            record.error = f"timed out after {timeout:.0f} s"
+            _stop(proc)
+            break
+    proc.wait()
+
+
+def foreign_traffic(path: Path) -> list[str]:
+    """Signs that another run shared the ROS domain: its snapshots or commands got recorded.
+
+    One simulator publishes one snapshot per step and a controller answers a repeated step
+    from its cache, so a repeated snapshot step, a gap, or two different commands for one
+    step of one machine mean samples from elsewhere.
+    """
+    try:
+        run = read_run(path, commands=True, allow_incomplete=True)
+    except RunFileError as exc:
+        return [exc.problem]
+    problems = [w for w in run.warnings
+                if "repeated snapshot steps" in w or "snapshot steps missing" in w]
+    conflicts = 0
+    for series in run.commands.values():
+        first: dict[int, float] = {}
+        for step, u in zip(series.step.tolist(), series.u.tolist(), strict=True):
+            conflicts += first.setdefault(step, u) != u
+    if conflicts:
+        problems.append(f"{conflicts} machine steps with two different recorded commands")
+    return problems
+
+
+def reusable(path: Path) -> bool:
+    """An existing, complete recording (a file cut short is run again)."""
+    if not path.is_file():
+        return False
+    try:
+        return read_run(path, allow_incomplete=True).complete
+    except RunFileError:
+        return False
+
+
+def execute(records: Sequence[RunRecord], args: argparse.Namespace) -> None:
+    """Run the evaluation's runs one after the other, with progress."""
+    total = len(records)
+    for i, record in enumerate(records, 1):
+        if args.reuse and reusable(record.path):
+            record.reused = True
+            load_outcome(record)
+        if record.reused and not record.error:
+            LOG.info("run %d/%d %s: reusing %s", i, total, record.name, record.path)
+            continue
+        record.reused = False
+        LOG.info("run %d/%d %s: starting", i, total, record.name)
+        for attempt in (1, 2):
+            launch_run(record, args.t_end, args.composed, args.params, args.run_timeout,
+                       args.deadline)
+            problems = foreign_traffic(record.path) if record.path.is_file() else []
+            if not problems:
+                break
+            LOG.error("run %d/%d %s: the recording shows foreign traffic (%s)%s", i, total,
+                      record.name, "; ".join(problems),
+                      ": running it again on another ROS domain" if attempt == 1 else "")
+        if problems:
+            record.error = f"foreign traffic on its ROS domain: {'; '.join(problems)}"
+            save_outcome(record)
+        LOG.info("run %d/%d %s: launcher exit code %s (%s) after %.1f s", i, total,
+                 record.name, record.exit_code,
+                 LAUNCH_OUTCOMES.get(record.exit_code, "?"), record.wall_s)
+
+
+# ----------------------------------------------------------------------------- analysis
+@dataclass
+class Evaluation:
+    records: list[RunRecord]
+    runs: dict[str, list[Run]]  # scenario name -> its runs (analysable ones)
+    cells: dict[str, list[ComparisonCell]]  # scenario name -> Table II cells
+    figures: dict[str, list[Path]]
+    settings: IndexSettings
+    command: str
+    composed: bool
+    t_end: float | None
+    started: str
+    finished: str = ""
+
+
+def read_results(records: Sequence[RunRecord], settings: IndexSettings) -> dict[str, list[Run]]:
+    """Read every run that left a usable recording; a run without one is a failed run."""
+    groups: dict[str, list[Run]] = {}
+    for record in records:
+        if record.exit_code not in (None, EXIT_COMPLETED, EXIT_DIVERGED) and not record.error:
+            record.error = LAUNCH_OUTCOMES.get(record.exit_code, f"exit code {record.exit_code}")
+        if record.error:
+            continue
+        try:
+            run = read_run(record.path, commands=True, allow_incomplete=True)
+        except RunFileError as exc:
+            record.error = record.error or f"no usable recording ({exc.problem})"
+            continue
+        record.held, record.max_held_du = held_commands(run)
+        record.summary = analyze_run(run, settings)
+        if record.exit_code == EXIT_DIVERGED:
+            record.summary.stable = False  # the simulator said so, whatever the file shows
+        groups.setdefault(run.scenario_name, []).append(run)
+    for group in groups.values():
+        check_same_scenario(group)
+    return groups
+
+
+def held_commands(run: Run) -> tuple[int, float]:
+    """(count, max |Δu|) of machine steps whose applied u (snapshot) is not the commanded one.
+
+    In lockstep the plant applies each controller's answer to step k; a command that misses
+    the simulator's per-step deadline (runtime deadline_s, 2 s) is replaced by the last one
+    (missing_command: hold), so the run is no longer the exact closed loop.
+    """
+    count, worst = 0, 0.0
+    step_row = {int(s): k for k, s in enumerate(run.step)}
+    for j, series in run.commands.items():
+        for step, u in zip(series.step.tolist(), series.u.tolist(), strict=True):
+            k = step_row.get(step)
+            if k is None or j > run.n_machines:
+                continue
+            du = abs(float(run.u[k, j - 1]) - u)
+            if du > 0:
+                count += 1
+                worst = max(worst, du)
+    return count, worst
+
+
+def analyze(records: list[RunRecord], out: Path, settings: IndexSettings, figures: bool,
+            meta: dict[str, object]) -> Evaluation:
+    runs = read_results(records, settings)
+    fig_dir = out / FIGURE_DIR
+    summaries = [r.summary for r in records if r.summary is not None]
+    write_outputs(summaries, fig_dir, settings)
+    cells: dict[str, list[ComparisonCell]] = {}
+    for scenario in runs:
+        group = [s for s in summaries if s.scenario == scenario]
+        if len({s.controller for s in group}) == len(group) > 1:
+            cells[scenario] = compare_scenario(group)
+    figure_paths: dict[str, list[Path]] = {}
+    if figures:
+        from spm_sim.analysis.figures import plot_scenario
+
+        for scenario, group in runs.items():
+            figure_paths[scenario] = plot_scenario(group, fig_dir)
+    return Evaluation(records, runs, cells, figure_paths, settings, **meta)
+
+
+# ----------------------------------------------------------------------------- report
+def _mark(cell: ComparisonCell) -> str:
+    if cell.agrees:
+        return "✓"
+    return "~" if cell.partly_agrees else "✗"
+
+
+def _fmt_value(value: float, index: str) -> str:
+    if not math.isfinite(value):
+        return "n/a"
+    return f"{value:.3g} Hz" if index == "of" else f"{value:.3e}"
+
+
+def _intro_lines(ev: Evaluation) -> list[str]:
+    mode = ("composed: all controllers as nodes of one process" if ev.composed
+            else "one controller process per machine")
+    horizon = f"{ev.t_end:g} s (overridden)" if ev.t_end is not None else "the scenarios' own"
+    versions = sorted({r.summary.software_version for r in ev.records
+                       if r.summary and r.summary.software_version})
+    return [
+        "# Evaluation: the paper's Section V on the ROS 2 system",
+        "",
+        "Generated by `spm_aec evaluate` (spm_sim/analysis/evaluate.py); do not edit by hand, "
+        "re-run it.",
+        "",
+        f"- command: `{ev.command}`",
+        f"- started {ev.started}, finished {ev.finished} (UTC)",
+        f"- every run: simulator node + recorder + 54 controller nodes ({mode}), lockstep, "
+        f"recorded to MCAP; horizon {horizon}",
+        f"- software version {', '.join(versions) or 'unknown'}",
+        "- paper: \"Nonlinear Adaptive Excitation Control for Structure Preserving Power "
+        "Systems\", Section V and Table II (transcribed in spm_sim/analysis/report.py, "
+        "`PAPER_TABLE_II`)",
+        "- indices OS, OF, SSE: this project's definitions (the paper names them but does not "
+        "define them), docs/metrics.md; lower is better, values within 1 % tie",
+        "",
+    ]
+
+
+def _run_table(ev: Evaluation) -> list[str]:
+    lines = ["## Runs", "",
+             "| scenario | controller | outcome | simulated to | snapshots | missed deadlines "
+             "| u held (max \\|Δu\\|) | wall time | recording |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    runs_by_path = {str(run.path): run for group in ev.runs.values() for run in group}
+    for r in ev.records:
+        s = r.summary
+        run = runs_by_path.get(str(r.path)) if s else None
+        wall = f"{r.wall_s:.0f} s" if r.wall_s is not None else "-"
+        wall += " (reused)" if r.reused else ""
+        lines.append(
+            f"| {Path(r.scenario).stem} | {CONTROLLER_LABELS.get(r.kind, r.kind)} "
+            f"| {r.outcome} | {f'{s.t_end:g} s' if s else '-'} "
+            f"| {s.n_snapshots if s else '-'} | {run.missed_deadlines if run else '-'} "
+            f"| {f'{r.held} ({r.max_held_du:.1e} pu)' if s else '-'} | {wall} | `{r.path}` |")
+    lines += ["", "AEC = the paper's eq. (17), RNC = the comparison controller "
+              "(docs/controllers.md), IEEE = no supplementary control (`none`: the IEEE AC4C / "
+              "DC1C exciters alone). *Missed deadlines*: machine steps whose command came "
+              "later than the simulator's per-step deadline (the plant then holds the last u); "
+              "*u held*: how many of those changed the applied input, and by how much at most "
+              "(applied u in /grid/snapshot against the recorded commands). Zero for both is "
+              "the exact lockstep closed loop."]
+    held = [r for r in ev.records if r.held]
+    if held:
+        lines.append(
+            "Here " + ", ".join(f"{r.name} ({r.held})" for r in held) + " deviate from it "
+            "by at most " + f"{max(r.max_held_du for r in held):.1e} pu in single samples, "
+            "far below the inputs themselves (|u| ≤ 0.1 pu). On a loaded host a longer "
+            "`--deadline` (passed to the launcher) avoids it.")
+    return [*lines, ""]
+
+
+def agreement_counts(ev: Evaluation) -> tuple[int, int, int]:
+    """(same, in part, total) over the Table II cells that have a paper entry."""
+    cells = [c for group in ev.cells.values() for c in group if c.paper is not None]
+    same = sum(bool(c.agrees) for c in cells)
+    part = sum(c.partly_agrees for c in cells)
+    return same, part, len(cells)
+
+
+def _table_ii(ev: Evaluation) -> list[str]:
+    by_paper = {paper_scenario(s): cells for s, cells in ev.cells.items() if paper_scenario(s)}
+    lines = ["## Table II: ours next to the paper's", "",
+             "Best controller per index, scenario and output; each cell is *ours / paper*. "
+             "`*` = AEC and RNC (the paper's mark; ours: they tie within 1 %), "
+             "`all` = all three tie, `-` = no stable run. ✓ same, ~ in part (`*` on one side, "
+             "AEC or RNC on the other), ✗ different.", "",
+             "| index | scenario | " + " | ".join(OUTPUT_LABELS[o] for o in OUTPUTS) + " |",
+             "|---|---|" + "---|" * len(OUTPUTS)]
+    for index in INDICES:
+        for sc in PAPER_SCENARIOS:
+            cells = by_paper.get(sc)
+            row = [INDEX_LABELS[index], sc]
+            for output in OUTPUTS:
+                paper = PAPER_TABLE_II[(index, sc)][output]
+                cell = next((c for c in cells or [] if c.index == index and c.output == output),
+                            None)
+                row.append(f"not run / {paper}" if cell is None
+                           else f"{cell.ours} / {paper} {_mark(cell)}")
+            lines.append("| " + " | ".join(row) + " |")
+    same, part, total = agreement_counts(ev)
+    kinds = sorted({r.kind for r in ev.records})
+    lines += ["", f"**{same} of {total} cells agree** with the paper, {part} more in part."]
+    if set(kinds) != set(KINDS):
+        lines.append(f"(Only {', '.join(kinds)} were run: a cell can only name those.)")
+    return [*lines, ""]
+
+
+def _stability_lines(ev: Evaluation) -> list[str]:
+    lines = ["### Stability", ""]
+    for r in ev.records:
+        if r.summary is None:
+            lines.append(f"- {r.name}: no result ({r.outcome})")
+        elif not r.summary.stable:
+            lines.append(f"- {r.name}: **unstable** (diverged at t = {r.summary.t_end:g} s)")
+    if len(lines) == 2:
+        lines.append("- every run stayed stable to the end of its horizon.")
+    lines += [
+        "- the paper: in S1 \"all the three excitation models are effective to recover stable "
+        "steady-state condition\", in S3 \"all the three excitation models can ensure the "
+        "stability\", and of S2 it says that \"if there is no valid excitation control, the "
+        "fault may trigger critical oscillations and may eventually lead to the whole system "
+        "instability\".",
+    ]
+    s2 = [r for r in ev.records if Path(r.scenario).stem.startswith("s2") and r.kind == "none"]
+    if s2 and s2[0].summary is not None and s2[0].summary.stable:
+        lines.append("- in our model the IEEE exciters alone (`none`) ride through S2: with "
+                     "our machine and exciter data the system does not lose synchronism, so "
+                     "S2 does not separate the controllers by stability as the paper's "
+                     "narrative suggests.")
+    return [*lines, ""]
+
+
+def _cell_detail(cell: ComparisonCell) -> str:
+    values = ", ".join(f"{CONTROLLER_LABELS.get(k, k)} {_fmt_value(v, cell.index)}"
+                       for k, v in cell.values.items())
+    return (f"{INDEX_LABELS[cell.index]} of {OUTPUT_LABELS[cell.output]}: ours {cell.ours}, "
+            f"paper {cell.paper} ({values})")
+
+
+def _findings_lines(ev: Evaluation) -> list[str]:
+    lines = ["## What matches and what does not", ""]
+    lines += _stability_lines(ev)
+    lines += ["### Cells per output", "",
+              "| output | cells agreeing | cells where our best is AEC (alone or tied) | "
+              "paper's cells naming AEC (alone or *) |", "|---|---|---|---|"]
+    cells = [c for group in ev.cells.values() for c in group if c.paper is not None]
+    for output in OUTPUTS:
+        mine = [c for c in cells if c.output == output]
+        agree = sum(bool(c.agrees) for c in mine)
+        ours_aec = sum(c.ours in ("AEC", "*", "all") or c.ours.startswith("AEC=") for c in mine)
+        paper_aec = sum(c.paper in ("AEC", "*") for c in mine)
+        lines.append(f"| {OUTPUT_LABELS[output]} | {agree}/{len(mine)} | {ours_aec} "
+                     f"| {paper_aec} |")
+    lines += ["", "### Cells that differ (index values of every controller)", ""]
+    for scenario, group in ev.cells.items():
+        for cell in group:
+            if cell.paper is not None and not cell.agrees:
+                lines.append(f"- {paper_scenario(scenario)} {_cell_detail(cell)}")
+    return [*lines, ""]
+
+
+REASONS = """## Why our results differ from the paper's
+
+The comparison is with a system whose dynamic data, comparison controller and index
+definitions the paper does not publish, so a cell-for-cell match is not expected; the
+differences below are known and documented, and none was tuned away.
+
+1. **Dynamic data.** The paper gives no machine or exciter data for its 54 units. Ours
+   (config/case118_dynamics.yaml) are typical sets by unit type and rating: Anderson & Fouad
+   Table D.1 steam units F9/F16 for the 19 generators, condensers SC2/SC4 for the 35
+   synchronous condensers (their x'_q, T'_q0 assumed), D = 2 pu for every unit (assumed), and
+   the IEEE Std 421.5-2016 sample data of the AC4C (generators) and DC1C (condensers)
+   exciters. Inertia, damping and exciter gains set the size and frequency of every
+   oscillation the indices measure, and decide whether a fault is survivable: this is why
+   `none` survives S2 here.
+2. **The RNC is not the paper's.** Its reference [18] cannot be identified (the reference
+   list is missing); our RNC is a decentralized direct-feedback-linearizing controller
+   (docs/controllers.md) with pole-placement gains and an output gain chosen for the AVR
+   summing junction. It damps rotor speed strongly (small S_ω indices) at the price of larger
+   Q_e / E_fd excursions; another "robust nonlinear controller" would rank differently.
+3. **AEC tunables.** The paper gives no values of c1, μ1, μ2, the adaptation gains or an
+   output limit; ours (config/controllers.yaml, reasons in docs/controllers.md) keep the AEC
+   a supplementary signal at the AVR summing junction, |u| ≤ 0.1 pu. With a stronger AEC (c1 =
+   5, or nominal initial estimates) the 118-bus scenarios lose synchronism.
+4. **Index definitions.** OS, OF and SSE are not defined in the paper; docs/metrics.md fixes
+   one reading (OS after the last event, OF on the signed responses' derivative, SSE over
+   the last second). Where two controllers are close, another reading can flip a cell.
+   `spm_aec analyze --os-mode/--of-method/...` recomputes them under other readings.
+5. **Scenario details the paper leaves open.** Fault impedance (x = 1e-4 pu), no line
+   tripped at clearing in S2/S3, and the S3 load shedding (50 % at bus 33, 20 % at buses 34
+   and 35) are this project's choices (config/scenarios/*.yaml).
+6. **Horizon.** Runs shorter than the paper's 10 s (`--t-end`) measure SSE and OF on a
+   transient that has not settled: only full-length runs are comparable with Table II.
+"""
+
+
+def _details_lines(ev: Evaluation, out: Path) -> list[str]:
+    summaries = [r.summary for r in ev.records if r.summary is not None]
+    if not summaries:
+        return []
+    text = markdown_report(summaries, ev.figures, ev.settings, base_dir=out,
+                           title="Per scenario: indices and figures")
+    # one level down: the generic report's "#" sections become subsections of this one
+    return ["#" + line if line.startswith("#") else line for line in text.splitlines()]
+
+
+def evaluation_markdown(ev: Evaluation, out: Path) -> str:
+    lines = _intro_lines(ev) + _run_table(ev)
+    if ev.cells:
+        lines += _table_ii(ev) + _findings_lines(ev)
+    else:
+        lines += ["No scenario has runs of two or more controllers: no Table II comparison.",
+                  ""]
+    lines += [*REASONS.splitlines(), ""]
+    lines += _details_lines(ev, out)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_report(ev: Evaluation, out: Path) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / REPORT_NAME
+    path.write_text(evaluation_markdown(ev, out))
+    return path
+
+
+def print_table(ev: Evaluation) -> None:
+    """Per-run outcome and the agreement count on stdout (CLI output)."""
+    for r in ev.records:
+        wall = f"{r.wall_s:.0f} s" if r.wall_s is not None else "-"
+        wall += " (reused)" if r.reused else ""
+        sys.stdout.write(f"{r.name:<26} {r.outcome:<34} {wall}\n")
+    if ev.cells:
+        same, part, total = agreement_counts(ev)
+        sys.stdout.write(f"Table II: {same} of {total} cells agree with the paper, "
+                         f"{part} more in part\n")
+
+
+# ----------------------------------------------------------------------------- main
+def plan_records(args: argparse.Namespace) -> list[RunRecord]:
+    return [RunRecord(scenario, kind, run_path(args.runs_dir, scenario, kind))
+            for scenario in args.scenarios for kind in args.kinds]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="[evaluate] %(message)s")
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    if args.t_end is not None and not (math.isfinite(args.t_end) and args.t_end > 0):
+        LOG.error("--t-end must be > 0, got %s", args.t_end)
+        return 2
+    records = plan_records(args)
+    started = datetime.now(UTC).strftime("%Y-%m-%d %H:%M")
+    command = shlex.join(["spm_aec", "evaluate", *(argv if argv is not None else sys.argv[1:])])
+    t0 = time.monotonic()
+    try:
+        execute(records, args)
+    except KeyboardInterrupt:
+        LOG.warning("interrupted: no report written")
+        return 130
+    LOG.info("all runs done in %.0f s; analysing", time.monotonic() - t0)
+    meta = {"command": command, "composed": args.composed, "t_end": args.t_end,
+            "started": started}
+    try:
+        ev = analyze(records, args.out, IndexSettings(), not args.no_figures, meta)
+    except RunMismatchError as exc:
+        LOG.error("runs cannot be compared: %s", exc)
+        return 2
+    ev.finished = datetime.now(UTC).strftime("%Y-%m-%d %H:%M")
+    report = write_report(ev, args.out)
+    print_table(ev)
+    LOG.info("wrote %s (figures and summary in %s) after %.0f s", report,
+             args.out / FIGURE_DIR, time.monotonic() - t0)
+    return 0 if all(r.has_result for r in records) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

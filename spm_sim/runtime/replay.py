@@ -1,0 +1,485 @@
+"""Replay a recorded run into live controller nodes and compare their commands (regression).
+
+    spm_aec replay RUN.mcap [--machine J ...] [--params FILE] [--kind aec|rnc|none]
+                            [--tolerance 1e-12]
+
+The recorded /machine_NN/measurement messages are re-published, as recorded (raw CDR bytes),
+in step order into freshly started controller processes, one per machine, configured as the
+launcher configures them (spm_sim.runtime.launcher: make_plan, controller_args, executable,
+ProcessSet) with the run's own scenario and, by default, the parameters recorded in the
+file's metadata. Like the simulator's lockstep, the replay publishes /clock (the controllers
+use sim time) and every machine's measurement of step k, waits for the answers to step k,
+re-sends on a timeout (a controller answers a repeated step from its cache), then goes on to
+k + 1. Each fresh command u is compared with the recorded command of the same step: the same
+code and parameters must reproduce them exactly (CDR carries float64 bits unchanged), so the
+default tolerance is 1e-12.
+
+Exit status: 0 every machine reproduced its commands, 1 some did not (or did not answer),
+2 unusable input (file, options).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import math
+import os
+import random
+import signal
+import sys
+import tempfile
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from spm_sim import topics
+from spm_sim.paths import config_dir
+from spm_sim.runtime.dds import MAX_DOMAIN_ID
+
+LOG = logging.getLogger("spm_aec.replay")
+
+DEFAULT_TOLERANCE = 1e-12
+RESEND_S = 0.5
+# RTPS well-known ports (DDS-RTPS 2.x, 9.6.1.1): domain d uses 7400 + 250 d + offsets
+RTPS_PORT_BASE, RTPS_DOMAIN_GAIN = 7400, 250
+NS_PER_S = 1_000_000_000
+
+
+# ----------------------------------------------------------------------------- ROS domain
+def _bound_udp_ports() -> set[int]:
+    ports: set[int] = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        with contextlib.suppress(OSError):
+            for line in Path(table).read_text().splitlines()[1:]:
+                local = line.split()[1]
+                ports.add(int(local.rsplit(":", 1)[1], 16))
+    return ports
+
+
+def domains_in_use() -> set[int]:
+    """ROS domains with a DDS participant on this host (a UDP port in the domain's range)."""
+    used = set()
+    for port in _bound_udp_ports():
+        if port >= RTPS_PORT_BASE:
+            used.add((port - RTPS_PORT_BASE) // RTPS_DOMAIN_GAIN)
+    return used
+
+
+def free_domain_id(rng: random.Random | None = None) -> int:
+    """A random ROS_DOMAIN_ID that nobody on this host uses now (nor its neighbours: up to 160
+    participants, a domain's unicast ports reach into the next one's range).
+
+    Why: two runs on the same domain exchange samples (measurements, commands, snapshots)
+    and corrupt each other's recordings and controller states; random_domain_id() alone
+    collides often when several runs share a host.
+    """
+    rng = rng or random.Random()
+    used = domains_in_use()
+    candidates = [d for d in range(1, MAX_DOMAIN_ID + 1)
+                  if not {d - 1, d, d + 1} & used]
+    if not candidates:
+        candidates = [d for d in range(1, MAX_DOMAIN_ID + 1) if d not in used]
+    if not candidates:
+        raise RuntimeError("every ROS_DOMAIN_ID 1..101 is in use on this host")
+    return rng.choice(candidates)
+
+
+# ----------------------------------------------------------------------------- recording
+@dataclass
+class MachineRecording:
+    """One machine's recorded traffic."""
+
+    machine: int  # 1-based
+    measurements: dict[int, bytes] = field(default_factory=dict)  # step -> CDR (first copy)
+    stamps: dict[int, int] = field(default_factory=dict)  # step -> stamp, ns
+    commands: dict[int, tuple[float, int]] = field(default_factory=dict)  # step -> (u, status)
+    kind: str = ""
+    measurement_conflicts: int = 0  # steps recorded twice with different content
+    command_conflicts: int = 0
+
+
+def _measurement_step(data: bytes) -> tuple[int, int, int]:
+    """(machine_index, step, stamp ns) of a serialized MachineMeasurement."""
+    from rclpy.serialization import deserialize_message
+    from spm_msgs.msg import MachineMeasurement
+
+    msg = deserialize_message(data, MachineMeasurement)
+    stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+    return msg.machine_index, msg.step, stamp
+
+
+def read_measurements(path: Path, machines: Iterable[int]) -> dict[int, MachineRecording]:
+    """Raw measurement messages per machine and step (mcap's reader; no decoding of CDR
+    beyond the step)."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    recs = {j: MachineRecording(j) for j in machines}
+    by_topic = {topics.measurement_topic(j): recs[j] for j in recs}
+    with path.open("rb") as stream:
+        try:
+            for _schema, channel, message in make_reader(stream).iter_messages(
+                    topics=list(by_topic)):
+                _store_measurement(by_topic[channel.topic], bytes(message.data))
+        except (McapError, EOFError, ValueError) as exc:  # a file cut short: use what was read
+            LOG.warning("%s: reading stopped early (%s)", path, exc)
+    return recs
+
+
+def _store_measurement(rec: MachineRecording, data: bytes) -> None:
+    index, step, stamp = _measurement_step(data)
+    if index != rec.machine:
+        rec.measurement_conflicts += 1
+        return
+    if step in rec.measurements:
+        if rec.measurements[step] != data:
+            rec.measurement_conflicts += 1
+        return
+    rec.measurements[step] = data
+    rec.stamps[step] = stamp
+
+
+def add_recorded_commands(recs: dict[int, MachineRecording], run: Any) -> None:
+    """Recorded commands (spm_sim.analysis.bag.Run with commands) per machine and step."""
+    for j, rec in recs.items():
+        series = run.commands.get(j)
+        if series is None:
+            continue
+        rec.kind = series.controller_kind
+        for step, u, status in zip(series.step, series.u, series.status, strict=True):
+            step = int(step)
+            if step in rec.commands and rec.commands[step][0] != float(u):
+                rec.command_conflicts += 1
+                continue
+            rec.commands.setdefault(step, (float(u), int(status)))
+
+
+# ----------------------------------------------------------------------------- comparison
+@dataclass
+class MachineResult:
+    machine: int
+    kind: str
+    compared: int = 0
+    max_du: float = 0.0
+    worst_step: int | None = None
+    status_mismatches: int = 0
+    unanswered: int = 0  # steps without a fresh answer
+    unrecorded: int = 0  # steps without a recorded command (not comparable)
+    conflicts: int = 0  # recorded steps with two different contents (foreign traffic?)
+
+    def add(self, step: int, fresh: tuple[float, int] | None,
+            recorded: tuple[float, int] | None) -> None:
+        if fresh is None:
+            self.unanswered += 1
+            return
+        if recorded is None:
+            self.unrecorded += 1
+            return
+        self.compared += 1
+        du = abs(fresh[0] - recorded[0])
+        if math.isnan(du):
+            du = 0.0 if math.isnan(fresh[0]) and math.isnan(recorded[0]) else math.inf
+        if du > self.max_du or self.worst_step is None:
+            self.max_du, self.worst_step = max(du, self.max_du), step
+        self.status_mismatches += fresh[1] != recorded[1]
+
+    def reproduced(self, tolerance: float) -> bool:
+        return (self.compared > 0 and self.max_du <= tolerance and not self.unanswered
+                and not self.status_mismatches and not self.conflicts)
+
+    def verdict(self, tolerance: float) -> str:
+        if self.reproduced(tolerance):
+            return "identical" if self.max_du == 0.0 else "reproduced"
+        if self.compared == 0:
+            return "NOT COMPARED"
+        if self.unanswered:
+            return "NO ANSWER"
+        return "DIFFERENT"
+
+
+def format_results(results: Sequence[MachineResult], tolerance: float) -> str:
+    header = (f"{'machine':>7} {'kind':<5} {'steps':>6} {'max |du|':>11} {'at step':>7} "
+              f"{'status!=':>8} {'missing':>7}  verdict")
+    lines = [header, "-" * len(header)]
+    for r in results:
+        lines.append(f"{r.machine:>7} {r.kind:<5} {r.compared:>6} {r.max_du:>11.3e} "
+                     f"{'-' if r.worst_step is None else r.worst_step:>7} "
+                     f"{r.status_mismatches:>8} {r.unanswered:>7}  {r.verdict(tolerance)}")
+    ok = sum(r.reproduced(tolerance) for r in results)
+    lines.append(f"{ok} of {len(results)} machines reproduce their recorded commands "
+                 f"(tolerance {tolerance:g})")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- set-up
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="spm_aec replay", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run", type=Path, help="recorded run (MCAP)")
+    p.add_argument("--machine", type=int, nargs="+", default=None, metavar="J",
+                   help="machine(s) to replay, 1-based (default: all)")
+    p.add_argument("--params", type=Path, default=None,
+                   help="controllers' parameters file (default: the one recorded in the "
+                        "run's metadata, else config/controllers.yaml)")
+    p.add_argument("--kind", choices=("aec", "rnc", "none"), default=None,
+                   help="controller kind (default: the recorded one)")
+    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
+                   help=f"max |u_replay - u_recorded| (default {DEFAULT_TOLERANCE:g})")
+    p.add_argument("--step-timeout", type=float, default=30.0, metavar="S",
+                   help="give up on a step after S s without every answer (default 30)")
+    p.add_argument("--handshake-timeout", type=float, default=300.0, metavar="S",
+                   help="wait at most S s for the controllers to start and answer step 0")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID (default: a random one not in use on this host)")
+    p.add_argument("--log-dir", type=Path, default=None,
+                   help="controllers' logs (default: RUN.replay_logs next to the run)")
+    return p
+
+
+class InputError(ValueError):
+    """The run file or the options cannot be used."""
+
+
+def params_file_for(run: Any, given: Path | None, workdir: Path) -> Path:
+    if given is not None:
+        if not given.is_file():
+            raise InputError(f"{given}: no such parameters file")
+        return given
+    if run.metadata.parameters_yaml.strip():
+        path = workdir / "recorded_parameters.yaml"
+        path.write_text(run.metadata.parameters_yaml)
+        return path
+    LOG.warning("%s: no parameters recorded; using config/controllers.yaml", run.path)
+    return config_dir() / "controllers.yaml"
+
+
+def make_replay_plan(run: Any, args: argparse.Namespace, workdir: Path, log_dir: Path,
+                     machines: Sequence[int], recs: dict[int, MachineRecording]) -> Any:
+    """The launcher's RunPlan for the run's scenario (same machine parameters and ROS
+    arguments as the recorded run's controllers got)."""
+    from spm_sim.runtime import launcher
+
+    if not run.metadata.scenario_yaml.strip():
+        raise InputError(f"{run.path}: no scenario recorded in the metadata")
+    scenario = workdir / f"{run.scenario_name or 'scenario'}.yaml"
+    scenario.write_text(run.metadata.scenario_yaml)
+    params = params_file_for(run, args.params, workdir)
+    domain = args.domain_id if args.domain_id is not None else free_domain_id()
+    ns = launcher.build_parser().parse_args(
+        [str(scenario), "--params", str(params), "--no-record", "--log-dir", str(log_dir),
+         "--domain-id", str(domain)])
+    try:
+        plan = launcher.make_plan(ns)
+    except (ValueError, FileNotFoundError) as exc:
+        raise InputError(str(exc)) from exc
+    n = len(plan.kinds)
+    bad = [j for j in machines if not 1 <= j <= n]
+    if bad:
+        raise InputError(f"--machine {bad}: the run has machines 1..{n}")
+    for j in machines:
+        kind = args.kind or recs[j].kind or run.controller_kind
+        if kind not in ("aec", "rnc", "none"):
+            raise InputError(f"machine {j}: recorded controller kind {kind!r} unknown; "
+                             "give --kind")
+        plan.kinds[j - 1] = kind
+    LOG.info("parameters %s, kinds %s, ROS_DOMAIN_ID %d", params,
+             sorted({plan.kinds[j - 1] for j in machines}), plan.domain_id)
+    return plan
+
+
+def start_controllers(plan: Any, machines: Sequence[int]) -> Any:
+    from spm_sim.runtime.dds import ros_environment
+    from spm_sim.runtime.launcher import ProcessSet, controller_args, executable
+
+    env = ros_environment(plan.domain_id, many_participants=True)
+    env["PYTHONUNBUFFERED"] = "1"
+    procs = ProcessSet(env, plan.log_dir)
+    for j in machines:
+        procs.start(f"controller_{j:02d}", executable("controller") + controller_args(plan, j))
+    return procs, env
+
+
+# ----------------------------------------------------------------------------- the replay
+class Replayer:
+    """The replay node: lockstep publisher of recorded measurements, collector of answers."""
+
+    def __init__(self, recs: dict[int, MachineRecording], procs: Any) -> None:
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        from spm_msgs.msg import ExcitationCommand, MachineMeasurement
+
+        from spm_sim.runtime.qos import CLOCK_QOS, COMMAND_QOS, MEASUREMENT_QOS
+        from spm_sim.runtime.spin import make_executor
+
+        self.recs = recs
+        self.procs = procs
+        self.node = Node("replay")
+        self.clock_type = Clock
+        self.clock_pub = self.node.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
+        self.pubs = {j: self.node.create_publisher(MachineMeasurement,
+                                                   topics.measurement_topic(j), MEASUREMENT_QOS)
+                     for j in recs}
+        self.subs = [self.node.create_subscription(
+            ExcitationCommand, topics.command_topic(j),
+            lambda msg, j=j: self.on_command(j, msg), COMMAND_QOS) for j in recs]
+        self.executor = make_executor()
+        self.executor.add_node(self.node)
+        self.step: int | None = None
+        self.answers: dict[int, tuple[float, int]] = {}
+
+    def on_command(self, j: int, msg: Any) -> None:
+        if msg.machine_index == j and msg.step == self.step and j not in self.answers:
+            self.answers[j] = (float(msg.u), int(msg.status))
+
+    def publish(self, step: int, machines: Iterable[int]) -> None:
+        from builtin_interfaces.msg import Time
+
+        stamp = next(self.recs[j].stamps[step] for j in machines)
+        self.clock_pub.publish(self.clock_type(
+            clock=Time(sec=stamp // NS_PER_S, nanosec=stamp % NS_PER_S)))
+        for j in machines:
+            self.pubs[j].publish(self.recs[j].measurements[step])  # raw CDR, as recorded
+
+    def dead_controllers(self) -> list[str]:
+        return [n for n, p in self.procs.procs.items() if p.poll() is not None]
+
+    def run_step(self, step: int, machines: list[int], timeout: float
+                 ) -> dict[int, tuple[float, int]]:
+        """Publish step k until every machine answered it (or timeout); the answers."""
+        self.step, self.answers = step, {}
+        give_up = time.monotonic() + timeout
+        while time.monotonic() < give_up:
+            waiting = [j for j in machines if j not in self.answers]
+            if not waiting:
+                break
+            self.publish(step, waiting)  # a repeat is answered from the controller's cache
+            resend = min(give_up, time.monotonic() + RESEND_S)
+            while time.monotonic() < resend and len(self.answers) < len(machines):
+                self.executor.spin_once(timeout_sec=0.05)
+            dead = self.dead_controllers()
+            if dead:
+                raise RuntimeError(f"controller process(es) exited: {dead}")
+        return dict(self.answers)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def replay(recs: dict[int, MachineRecording], procs: Any, step_timeout: float,
+           handshake_timeout: float) -> dict[int, dict[int, tuple[float, int]]]:
+    """All recorded steps in order; fresh answers per machine and step."""
+    steps = sorted(set().union(*(r.measurements for r in recs.values())))
+    fresh: dict[int, dict[int, tuple[float, int]]] = {j: {} for j in recs}
+    player = Replayer(recs, procs)
+    t0, last_report = time.monotonic(), 0.0
+    try:
+        for i, step in enumerate(steps):
+            machines = [j for j, r in recs.items() if step in r.measurements]
+            answers = player.run_step(step, machines, handshake_timeout if i == 0
+                                      else step_timeout)
+            if i == 0:
+                LOG.info("handshake: %d/%d controllers answered step %d after %.1f s",
+                         len(answers), len(machines), step, time.monotonic() - t0)
+            for j, answer in answers.items():
+                fresh[j][step] = answer
+            if len(answers) < len(machines):
+                LOG.error("step %d: no answer from machines %s; stopping the replay", step,
+                          sorted(set(machines) - set(answers)))
+                break
+            if time.monotonic() - last_report > 5.0:
+                LOG.info("step %d (%d/%d)", step, i + 1, len(steps))
+                last_report = time.monotonic()
+    finally:
+        player.close()
+    return fresh
+
+
+def compare(recs: dict[int, MachineRecording], fresh: dict[int, dict[int, tuple[float, int]]],
+            kinds: dict[int, str]) -> list[MachineResult]:
+    results = []
+    for j, rec in recs.items():
+        result = MachineResult(j, kinds[j], conflicts=rec.measurement_conflicts
+                               + rec.command_conflicts)
+        for step in sorted(rec.measurements):
+            result.add(step, fresh[j].get(step), rec.commands.get(step))
+        results.append(result)
+    return results
+
+
+def _ros_process_environment(env: dict[str, str]) -> None:
+    """This process joins the controllers' domain (as the launcher's watcher does)."""
+    for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "RMW_IMPLEMENTATION",
+                "FASTDDS_DEFAULT_PROFILES_FILE", "RMW_FASTRTPS_USE_QOS_FROM_XML"):
+        if key in env:
+            os.environ[key] = env[key]
+
+
+def load_run(path: Path, machines: Sequence[int] | None
+             ) -> tuple[Any, dict[int, MachineRecording]]:
+    from spm_sim.analysis.bag import RunFileError, read_run
+
+    try:
+        run = read_run(path, commands=True)
+    except RunFileError as exc:
+        raise InputError(str(exc)) from exc
+    wanted = list(machines) if machines else list(range(1, run.n_machines + 1))
+    recs = read_measurements(path, wanted)
+    add_recorded_commands(recs, run)
+    empty = [j for j, r in recs.items() if not r.measurements]
+    if empty:
+        raise InputError(f"{path}: no measurements recorded for machines {empty}")
+    return run, recs
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    run, recs = load_run(args.run, args.machine)
+    machines = sorted(recs)
+    with tempfile.TemporaryDirectory(prefix="spm_replay_") as tmp:
+        workdir = Path(tmp)
+        log_dir = args.log_dir or args.run.with_suffix(".replay_logs")
+        plan = make_replay_plan(run, args, workdir, log_dir, machines, recs)
+        kinds = {j: plan.kinds[j - 1] for j in machines}
+        procs, env = start_controllers(plan, machines)
+        _ros_process_environment(env)
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+        rclpy.init(args=["--ros-args", "--disable-stdout-logs"],
+                   signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            fresh = replay(recs, procs, args.step_timeout, args.handshake_timeout)
+        except RuntimeError as exc:
+            LOG.error("%s (logs: %s)", exc, log_dir)
+            fresh = {j: {} for j in recs}
+        finally:
+            rclpy.try_shutdown()
+            procs.stop(procs.running())
+            signal.signal(signal.SIGINT, previous)
+        results = compare(recs, fresh, kinds)
+    sys.stdout.write(format_results(results, args.tolerance) + "\n")
+    return 0 if all(r.reproduced(args.tolerance) for r in results) else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="[replay] %(message)s")
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    if not (args.tolerance >= 0):
+        LOG.error("--tolerance must be >= 0")
+        return 2
+    try:
+        return run_replay(args)
+    except InputError as exc:
+        LOG.error("%s", exc)
+        return 2
+    except KeyboardInterrupt:
+        LOG.warning("interrupted")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""Fork server for the controller processes: import once, fork one process per controller.
+
+Starting 54 Python interpreters that each import rclpy, numpy and the controllers costs about
+half a CPU-second apiece, which on 2 cores dominates the start-up of a run. The launcher
+starts this server once; it imports everything a controller needs, then forks one child per
+request before any ROS context or DDS participant exists (no threads yet, so fork is safe).
+Each child is an ordinary, separate process: its own session, its own DDS participant, its
+own log file, and it runs exactly `aec_node.node.main` with the given ROS arguments.
+
+Protocol (JSON lines): the launcher writes {"name", "args", "log"} per child on stdin; the
+server answers {"name", "pid"} on stdout. When stdin closes, the server reaps its children
+and exits when the last one has.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+
+
+def run_child(job: dict, main) -> None:
+    """In the forked child: own session, own log, then the controller's main. Never returns."""
+    code = 1
+    try:
+        os.setsid()
+        log = os.open(job["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.dup2(log, 1)
+        os.dup2(log, 2)
+        os.close(log)
+        devnull = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(devnull, 0)
+        os.close(devnull)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        sys.argv = ["controller", *job["args"]]
+        code = int(main(sys.argv) or 0)
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    except BaseException:
+        import traceback
+
+        traceback.print_exc()
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def serve() -> int:
+    from aec_node.node import main as controller_main  # the expensive imports, once
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the launcher stops children by pid
+    children: set[int] = set()
+    for line in sys.stdin:
+        if not line.strip():
+            continue
+        job = json.loads(line)
+        pid = os.fork()
+        if pid == 0:
+            run_child(job, controller_main)
+        children.add(pid)
+        sys.stdout.write(json.dumps({"name": job["name"], "pid": pid}) + "\n")
+        sys.stdout.flush()
+    while children:
+        try:
+            pid, _ = os.wait()
+        except ChildProcessError:
+            break
+        children.discard(pid)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(serve())
