@@ -299,12 +299,11 @@ class SimulatorNode(Node):
         return missed
 
     def run(self) -> int:
-        if self.mode == "lockstep" and not self.handshake():
+        if not self.handshake():  # both modes start with every controller ready
             self.publish_status(SimulatorStatus.STATE_ERROR, "handshake timed out")
             return EXIT_HANDSHAKE
-        if self.mode == "lockstep":
-            self.board.close_step()  # step 0's answers are in; start the clock now
-            self.board.missed_total = 0
+        self.board.close_step()  # step 0's answers are in; start the clock now
+        self.board.missed_total = 0
         self.wall_start = time.monotonic()
         self.get_logger().info("running")
         while rclpy.ok():

@@ -275,3 +275,16 @@ def test_a_killed_recorder_leaves_every_complete_chunk_readable(tmp_path):
     assert steps > 20
     assert np.all(np.diff(recovered.t) > 0)
     assert processes_in_domain(domain) == []
+
+
+def test_realtime_mode_is_paced_by_the_wall_clock(tmp_path):
+    stats = tmp_path / "stats.json"
+    result = subprocess.run(
+        launcher(SCENARIO, "--mode", "realtime", "--composed", "--no-record", "--t-end", "1.0",
+                 "--stats-json", str(stats), "--log-dir", str(tmp_path / "logs")),
+        capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr[-3000:]
+    figures = json.loads(stats.read_text())
+    assert figures["steps"] == 100
+    # paced: 1 s of simulated time never runs in less than ~1 s of wall time
+    assert figures["running_s"] >= 0.95

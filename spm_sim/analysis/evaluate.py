@@ -500,16 +500,15 @@ def _stability_lines(ev: Evaluation) -> list[str]:
     lines += [
         "- the paper: in S1 \"all the three excitation models are effective to recover stable "
         "steady-state condition\", in S3 \"all the three excitation models can ensure the "
-        "stability\", and of S2 it says that \"if there is no valid excitation control, the "
-        "fault may trigger critical oscillations and may eventually lead to the whole system "
-        "instability\".",
+        "stability\"; in S2 \"the system controlled by IEEE AC4C/DC1C, instead, is "
+        "unstable\".",
     ]
     s2 = [r for r in ev.records if Path(r.scenario).stem.startswith("s2") and r.kind == "none"]
     if s2 and s2[0].summary is not None and s2[0].summary.stable:
-        lines.append("- in our model the IEEE exciters alone (`none`) ride through S2: with "
-                     "our machine and exciter data the system does not lose synchronism, so "
-                     "S2 does not separate the controllers by stability as the paper's "
-                     "narrative suggests.")
+        lines.append("- **differs**: in our model the IEEE exciters alone (`none`) ride "
+                     "through S2: with our machine and exciter data (reason 1 below) the "
+                     "system does not lose synchronism, so S2 does not separate the "
+                     "controllers by stability as it does in the paper.")
     return [*lines, ""]
 
 
@@ -520,9 +519,93 @@ def _cell_detail(cell: ComparisonCell) -> str:
             f"paper {cell.paper} ({values})")
 
 
+def _stable_summaries(ev: Evaluation) -> list[RunSummary]:
+    return [r.summary for r in ev.records if r.summary is not None and r.summary.stable]
+
+
+def _of_range(ev: Evaluation, kind: str) -> tuple[float, float] | None:
+    values = [s.indices[o].of for s in _stable_summaries(ev) if s.controller == kind
+              for o in OUTPUTS if math.isfinite(s.indices[o].of) and s.indices[o].of > 0]
+    return (min(values), max(values)) if values else None
+
+
+def _wins(ev: Evaluation, outputs: Sequence[str], index: str | None = None
+          ) -> dict[str, int]:
+    """How many cells (of the given outputs, and index) each label of ours takes."""
+    counts: dict[str, int] = {}
+    for group in ev.cells.values():
+        for c in group:
+            if c.output in outputs and (index is None or c.index == index):
+                counts[c.ours] = counts.get(c.ours, 0) + 1
+    return counts
+
+
+def _winners(ev: Evaluation, output: str, index: str) -> dict[str, str]:
+    """Paper scenario -> our best label for one (output, index)."""
+    out = {}
+    for scenario, group in sorted(ev.cells.items()):
+        for c in group:
+            if c.output == output and c.index == index and paper_scenario(scenario):
+                out[paper_scenario(scenario)] = c.ours
+    return out
+
+
+def _pattern_lines(ev: Evaluation) -> list[str]:
+    """Data-driven summary of where and how our ranking follows the paper's."""
+    lines = ["### Patterns", ""]
+    ranges = {k: _of_range(ev, k) for k in KINDS}
+    if all(ranges.values()):
+        text = ", ".join(f"{CONTROLLER_LABELS[k]} {lo:.2f}-{hi:.2f} Hz"
+                         for k, (lo, hi) in ranges.items())
+        lines.append(f"- dominant frequencies after the disturbance (OF, every output and "
+                     f"scenario): {text}.")
+        if ranges["rnc"][0] > max(ranges["aec"][1], ranges["none"][1]):
+            lines.append(
+                "  The RNC's responses are dominated by a faster oscillation than the others', "
+                "as the paper says of its RNC (\"cannot eliminate high-frequency "
+                "oscillation\", S2). AEC and IEEE share the system's electromechanical "
+                "mode, the AEC's a little slower: where they come within 1 % the cell is a "
+                "tie (`AEC=IEEE`) although the paper names AEC alone (or `*`).")
+    cost = _wins(ev, ("q_e", "e_fd"))
+    n_cost = sum(cost.values())
+    if n_cost:
+        aec = cost.get("AEC", 0)
+        lines.append(f"- Q_e and E_fd: AEC alone is best in {aec} of {n_cost} cells (paper: "
+                     "all 18 AEC or `*`): the paper's \"lowest cost of reactive power "
+                     "injection and field voltage control\" is "
+                     + ("reproduced." if aec >= n_cost - 2 else "only partly reproduced."))
+    speed = _winners(ev, "s_omega", "sse")
+    if speed:
+        text = ", ".join(f"{sc} {w}" for sc, w in speed.items())
+        lines.append(f"- steady-state error of S_ω (SSE): {text} (paper: S1 RNC, S2 RNC, S3 "
+                     "AEC).")
+        if speed.get("S3") == "RNC":
+            lines.append(
+                "  In S3 the load shedding leaves a generation surplus (constant P_m, no "
+                "governors) that the AEC and the AVRs do not remove; the RNC closes a loop on "
+                "ω and ΔP_e (docs/controllers.md) and brings the speeds back near zero, "
+                "consistent with its shifting the voltages (impedance loads draw more at a "
+                "higher voltage): its V_t, Q_e and E_fd SSE are then the largest.")
+    v_sse = _winners(ev, "v_t", "sse")
+    ieee = [sc for sc, w in v_sse.items() if w == "IEEE"]
+    if ieee:
+        lines.append(
+            f"- bus voltages settle closest to their pre-disturbance values with the AVRs "
+            f"alone (IEEE) in {', '.join(ieee)}, where the paper has AEC. The AEC pulls each "
+            "machine towards its pre-disturbance E'_q0 (and V_q0, V_d0), not towards a "
+            "voltage set point; after a topology change (S1) or load shedding (S3) that state "
+            "is no longer an equilibrium, so the AEC keeps a constant u against its AVR "
+            "(docs/controllers.md, \"Measured behaviour\") while the AVRs alone bring the "
+            "terminal voltages back to their references."
+            + (" After the S2 fault, which restores the pre-fault network, the AEC's V_t SSE "
+               "is the smallest, as in the paper." if v_sse.get("S2") == "AEC" else ""))
+    return [*lines, ""]
+
+
 def _findings_lines(ev: Evaluation) -> list[str]:
     lines = ["## What matches and what does not", ""]
     lines += _stability_lines(ev)
+    lines += _pattern_lines(ev)
     lines += ["### Cells per output", "",
               "| output | cells agreeing | cells where our best is AEC (alone or tied) | "
               "paper's cells naming AEC (alone or *) |", "|---|---|---|---|"]
