@@ -21,7 +21,6 @@ setup(
         (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
         (f"share/{PACKAGE}/config/case118", glob("config/case118/*")),
         (f"share/{PACKAGE}/config/dds", glob("config/dds/*.xml")),
-        (f"share/{PACKAGE}/launch", glob("launch/*.py")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -115,7 +115,7 @@ for entry in distribution("spm_aec").entry_points.select(group="console_scripts"
     link(venv / "lib" / "spm_aec" / entry.name, venv / "bin" / entry.name)
 link(venv / "share" / "ament_index" / "resource_index" / "packages" / "spm_aec",
      root / "resource" / "spm_aec")
-for name in ("package.xml", "config", "launch"):
+for name in ("package.xml", "config"):
     link(venv / "share" / "spm_aec" / name, root / name)
 PY
 }

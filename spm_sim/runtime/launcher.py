@@ -1,10 +1,9 @@
 """Launch a whole run: recorder + one controller process per machine + the simulator.
 
-ros2cli and launch_ros are not on PyPI, so this is the project's launcher (a launch file for
-users who have launch_ros is in launch/). It validates the scenario and parameters before
-starting anything, starts every process on its own ROS domain on loopback, shows the
-handshake and run progress from /grid/status, stops everything cleanly on completion, error or
-Ctrl-C (the MCAP file is always closed), and prints a summary.
+ros2cli and launch_ros are not on PyPI, so this is the project's launcher. It validates the
+scenario and parameters before starting anything, starts every process on its own ROS domain
+on loopback, shows the handshake and run progress from /grid/status, stops everything cleanly
+on completion, error or Ctrl-C (the MCAP file is always closed), and prints a summary.
 
     spm_aec run [SCENARIO] [--controller aec|rnc|none] [--composed] [--output FILE.mcap]
 """
