@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import os
 import signal
@@ -194,6 +195,7 @@ def recorder_args(plan: RunPlan) -> list[str]:
     args += ros_param("controller_kind", plan.kind_label)
     args += ros_param("parameters_file", str(plan.params_file))
     args += ros_param("n_machines", len(plan.kinds))
+    args += ["-p", f"run_overrides:={json.dumps(json.dumps(plan.sim_overrides))}"]
     return args
 
 
@@ -244,8 +246,6 @@ class ProcessSet:
 
     def start_forked(self, jobs: list[tuple[str, list[str]]]) -> None:
         """Start controller processes through one fork server (see spm_sim.runtime.zygote)."""
-        import json
-
         self.zygote = subprocess.Popen(
             [sys.executable, "-m", "spm_sim.runtime.zygote"], env=self.env, text=True,
             stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -405,8 +405,6 @@ def summarize(plan: RunPlan, code: int, progress: Progress, wall: float, startup
 
 def write_stats(plan: RunPlan, code: int, progress: Progress, procs: ProcessSet,
                 startup: float, wall: float) -> None:
-    import json
-
     final = progress.final or progress.last
     steps = final.step if final is not None else 0
     running = ((progress.done_at or time.monotonic()) - progress.running_since

@@ -106,6 +106,7 @@ class RecorderNode(Node):
         kind = self.declare_parameter("controller_kind", "").value
         params_file = self.declare_parameter("parameters_file", "").value
         n_override = int(self.declare_parameter("n_machines", 0).value)
+        overrides = self.declare_parameter("run_overrides", "{}").value  # JSON, e.g. t_end
         scenario = load_scenario(scenario_ref)
         n_machines = n_override or self._machine_count(scenario)
         metadata = {
@@ -114,6 +115,7 @@ class RecorderNode(Node):
             "controller_kind": kind,
             "parameters_yaml": Path(params_file).read_text() if params_file else "",
             "software_version": software_version(),
+            "run_overrides": overrides,
         }
         self.writer = McapRunWriter(Path(output), metadata)
         self.subscriptions_by_topic = {}
