@@ -111,6 +111,11 @@ class SimulatorNode(Node):
             "handshake_timeout_s", runtime.get("handshake_timeout_s", 120.0))
         self.resend_s = self._positive("resend_s", 0.5)
         self.realtime_factor = self._positive("realtime_factor", 1.0)
+        # /clock every n-th sample. Each /clock wakes all 55 other processes; the nodes take
+        # their sample times from the message stamps and need /clock only for ROS time, so
+        # 10 (0.1 s of simulated time at dt_control = 10 ms) costs nothing and measured +70%
+        # lockstep throughput with 54 controller processes. 1 = every sample.
+        self.clock_every = max(1, int(self.declare_parameter("clock_every", 10).value))
         self.expect_commands = bool(self.declare_parameter("expect_commands", True).value)
         self.wait_for_recorder = bool(self.declare_parameter("wait_for_recorder", False).value)
         self.recorder_ready = False
@@ -194,8 +199,8 @@ class SimulatorNode(Node):
 
     # --- publishing ------------------------------------------------------------------------
     def publish_sample(self) -> None:
-        stamp = sim_time(self.sim.t)
-        self.clock_pub.publish(Clock(clock=stamp))
+        if self.sim.step_index % self.clock_every == 0:
+            self.clock_pub.publish(Clock(clock=sim_time(self.sim.t)))
         fill_measurements(self.measurement_msgs, self.sim.measurements())
         for pub, msg in zip(self.measurement_pubs, self.measurement_msgs, strict=True):
             pub.publish(msg)

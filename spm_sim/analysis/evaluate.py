@@ -571,7 +571,7 @@ def _pattern_lines(ev: Evaluation) -> list[str]:
     if n_cost:
         aec = cost.get("AEC", 0)
         lines.append(f"- Q_e and E_fd: AEC alone is best in {aec} of {n_cost} cells (paper: "
-                     "all 18 AEC or `*`): the paper's \"lowest cost of reactive power "
+                     "all 18 AEC or `*`): the paper's \"lowest costs of reactive power "
                      "injection and field voltage control\" is "
                      + ("reproduced." if aec >= n_cost - 2 else "only partly reproduced."))
     speed = _winners(ev, "s_omega", "sse")

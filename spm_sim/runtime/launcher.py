@@ -50,6 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=float, default=None, help="override the scenario horizon, s")
     p.add_argument("--deadline", type=float, default=None,
                    help="per-step wall-clock deadline for the commands, s")
+    p.add_argument("--clock-every", type=int, default=None, metavar="N",
+                   help="publish /clock every N-th sample (simulator default: 10)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random)")
     p.add_argument("--log-dir", type=Path, default=None,
                    help="where each process's log goes (default: next to the output)")
@@ -115,7 +117,8 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
                                 Path("runs") / f"{scenario.name}_{label}_{stamp}.logs")
     overrides: dict[str, object] = {}
     for key, value in (("mode", args.mode), ("t_end", args.t_end), ("deadline_s", args.deadline),
-                       ("handshake_timeout_s", args.handshake_timeout)):
+                       ("handshake_timeout_s", args.handshake_timeout),
+                       ("clock_every", args.clock_every)):
         if value is not None:
             overrides[key] = value
     domain = args.domain_id if args.domain_id is not None else random_domain_id()

@@ -232,6 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="give up on a step after S s without every answer (default 30)")
     p.add_argument("--handshake-timeout", type=float, default=300.0, metavar="S",
                    help="wait at most S s for the controllers to start and answer step 0")
+    p.add_argument("--spawn", choices=("fork", "exec"), default="fork",
+                   help="controller processes forked from the launcher's fork server "
+                        "(default) or each started as `ros2 run spm_aec controller`")
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID (default: a random one not in use on this host)")
     p.add_argument("--log-dir", type=Path, default=None,
@@ -290,16 +293,27 @@ def make_replay_plan(run: Any, args: argparse.Namespace, workdir: Path, log_dir:
     return plan
 
 
-def start_controllers(plan: Any, machines: Sequence[int]) -> Any:
+def start_controllers(plan: Any, machines: Sequence[int], spawn: str = "fork") -> Any:
+    """One controller process per machine, started as the launcher starts them."""
     from spm_sim.runtime.dds import ros_environment
     from spm_sim.runtime.launcher import ProcessSet, controller_args, executable
 
     env = ros_environment(plan.domain_id, many_participants=True)
     env["PYTHONUNBUFFERED"] = "1"
     procs = ProcessSet(env, plan.log_dir)
-    for j in machines:
-        procs.start(f"controller_{j:02d}", executable("controller") + controller_args(plan, j))
+    jobs = [(f"controller_{j:02d}", controller_args(plan, j)) for j in machines]
+    if spawn == "fork" and hasattr(procs, "start_forked"):
+        procs.start_forked(jobs)
+    else:
+        for name, args in jobs:
+            procs.start(name, executable("controller") + args)
     return procs, env
+
+
+def stop_controllers(procs: Any) -> None:
+    procs.stop(procs.running())
+    if hasattr(procs, "close_zygote"):
+        procs.close_zygote()
 
 
 # ----------------------------------------------------------------------------- the replay
@@ -443,7 +457,7 @@ def run_replay(args: argparse.Namespace) -> int:
         log_dir = args.log_dir or args.run.with_suffix(".replay_logs")
         plan = make_replay_plan(run, args, workdir, log_dir, machines, recs)
         kinds = {j: plan.kinds[j - 1] for j in machines}
-        procs, env = start_controllers(plan, machines)
+        procs, env = start_controllers(plan, machines, args.spawn)
         _ros_process_environment(env)
         import rclpy
         from rclpy.signals import SignalHandlerOptions
@@ -458,7 +472,7 @@ def run_replay(args: argparse.Namespace) -> int:
             fresh = {j: {} for j in recs}
         finally:
             rclpy.try_shutdown()
-            procs.stop(procs.running())
+            stop_controllers(procs)
             signal.signal(signal.SIGINT, previous)
         results = compare(recs, fresh, kinds)
     sys.stdout.write(format_results(results, args.tolerance) + "\n")
