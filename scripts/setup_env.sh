@@ -111,8 +111,19 @@ def link(path: Path, target: Path) -> None:
     path.symlink_to(target)
 
 
+# Depending on the setuptools path taken, the scripts land in .venv/bin (PEP 660) or in
+# lib/spm_aec (setup.cfg's script_dir): make both places hold every executable.
+lib = venv / "lib" / "spm_aec"
 for entry in distribution("spm_aec").entry_points.select(group="console_scripts"):
-    link(venv / "lib" / "spm_aec" / entry.name, venv / "bin" / entry.name)
+    in_lib, in_bin = lib / entry.name, venv / "bin" / entry.name
+    if in_lib.is_file() and not in_lib.is_symlink():
+        if not in_bin.is_file():
+            link(in_bin, in_lib)
+    elif in_bin.is_file():
+        link(in_lib, in_bin)
+    else:
+        sys.exit(f"setup: console script {entry.name} was installed neither in {lib} "
+                 f"nor in {venv / 'bin'}")
 link(venv / "share" / "ament_index" / "resource_index" / "packages" / "spm_aec",
      root / "resource" / "spm_aec")
 for name in ("package.xml", "config"):

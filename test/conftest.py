@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -12,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from spm_sim.runtime.dds import random_domain_id, ros_environment
+from spm_sim.runtime.dds import free_domain_id, ros_environment
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
@@ -26,7 +25,7 @@ if str(VENV) not in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
 @pytest.fixture
 def ros_env() -> dict[str, str]:
     """Environment for ROS processes of one test: its own random domain, loopback only."""
-    env = ros_environment(random_domain_id(random.Random()), many_participants=True)
+    env = ros_environment(free_domain_id(), many_participants=True)
     env["PATH"] = f"{VENV / 'bin'}{os.pathsep}{env.get('PATH', '')}"
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -35,9 +35,11 @@ def test_both_packages_are_registered_in_the_ament_index():
     assert (msgs_share / "msg" / "MachineMeasurement.msg").is_file()
 
 
-def test_every_executable_is_where_ros2_run_looks():
+def test_every_executable_is_where_ros2_run_looks_and_on_the_venv_path():
     found = {p.name for p in (VENV / "lib" / "spm_aec").iterdir() if os.access(p, os.X_OK)}
     assert found >= EXECUTABLES
+    on_path = {name for name in EXECUTABLES if os.access(VENV / "bin" / name, os.X_OK)}
+    assert on_path == EXECUTABLES
 
 
 def test_an_executable_resolved_through_the_ament_index_runs():

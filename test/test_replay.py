@@ -16,11 +16,10 @@ from pathlib import Path
 import pytest
 
 from spm_sim.analysis.bag import read_run
-from spm_sim.runtime.dds import ros_environment
+from spm_sim.runtime.dds import free_domain_id, ros_environment
 from spm_sim.runtime.replay import (
     MachineResult,
     add_recorded_commands,
-    free_domain_id,
     read_measurements,
 )
 

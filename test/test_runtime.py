@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -20,7 +19,7 @@ from rosbags.highlevel import AnyReader
 from aec_node.offline import run_closed_loop
 from spm_sim import topics
 from spm_sim.paths import config_dir
-from spm_sim.runtime.dds import random_domain_id, ros_environment
+from spm_sim.runtime.dds import free_domain_id, ros_environment
 from spm_sim.scenario import load_scenario
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -65,7 +64,7 @@ def read_topic(path: Path, topic: str) -> list:
 @pytest.fixture(scope="module")
 def completed_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "s2_aec.mcap"
-    domain = random_domain_id(random.Random())
+    domain = free_domain_id()
     shm_before = fastdds_shm_files()
     result = subprocess.run(
         launcher(SCENARIO, "--controller", "aec", "--t-end", str(T_END), "--output", str(out),
@@ -142,7 +141,7 @@ def probe(env: dict[str, str], *args: str) -> dict:
 
 def test_local_information_graph_intruder_refused_and_ctrl_c_leaves_a_complete_file(tmp_path):
     out = tmp_path / "long.mcap"
-    domain = random_domain_id(random.Random())
+    domain = free_domain_id()
     env = ros_environment(domain)
     run = subprocess.Popen(launcher(SCENARIO, "--t-end", "30", "--output", str(out),
                                     "--domain-id", str(domain)),
@@ -179,7 +178,7 @@ def test_local_information_graph_intruder_refused_and_ctrl_c_leaves_a_complete_f
 
 def test_a_killed_controller_is_detected_and_a_restarted_one_rejoins(tmp_path):
     out = tmp_path / "kill.mcap"
-    domain = random_domain_id(random.Random())
+    domain = free_domain_id()
     run = subprocess.Popen(launcher(SCENARIO, "--controller", "none", "--t-end", "4",
                                     "--deadline", "0.2", "--output", str(out), "--spawn", "exec",
                                     "--domain-id", str(domain)),
@@ -253,7 +252,7 @@ def test_a_killed_recorder_leaves_every_complete_chunk_readable(tmp_path):
     from spm_sim.analysis.bag import read_run
 
     out = tmp_path / "killed.mcap"
-    domain = random_domain_id(random.Random())
+    domain = free_domain_id()
     run = subprocess.Popen(launcher(SCENARIO, "--controller", "none", "--composed",
                                     "--t-end", "60", "--output", str(out),
                                     "--domain-id", str(domain)),

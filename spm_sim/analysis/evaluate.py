@@ -48,7 +48,7 @@ from spm_sim.analysis.report import (
     paper_scenario,
     write_outputs,
 )
-from spm_sim.runtime.replay import free_domain_id
+from spm_sim.runtime.dds import free_domain_id
 
 LOG = logging.getLogger("spm_aec.evaluate")
 
@@ -393,6 +393,16 @@ def _fmt_value(value: float, index: str) -> str:
     return f"{value:.3g} Hz" if index == "of" else f"{value:.3e}"
 
 
+def _recorded_span(ev: Evaluation) -> str:
+    """When the recordings were written (file modification times, UTC)."""
+    times = sorted(datetime.fromtimestamp(r.path.stat().st_mtime, UTC)
+                   for r in ev.records if r.has_result and r.path.is_file())
+    if not times:
+        return "-"
+    first, last = (t.strftime("%Y-%m-%d %H:%M") for t in (times[0], times[-1]))
+    return first if first == last else f"{first} to {last[-5:]}"
+
+
 def _intro_lines(ev: Evaluation) -> list[str]:
     mode = ("composed: all controllers as nodes of one process" if ev.composed
             else "one controller process per machine")
@@ -406,7 +416,9 @@ def _intro_lines(ev: Evaluation) -> list[str]:
         "re-run it.",
         "",
         f"- command: `{ev.command}`",
-        f"- started {ev.started}, finished {ev.finished} (UTC)",
+        f"- runs recorded {_recorded_span(ev)}; this report written {ev.finished} (UTC)"
+        + (" from the existing recordings (`--reuse`)" if any(r.reused for r in ev.records)
+           else ""),
         f"- every run: simulator node + recorder + 54 controller nodes ({mode}), lockstep, "
         f"recorded to MCAP; horizon {horizon}",
         f"- software version {', '.join(versions) or 'unknown'}",

@@ -8,6 +8,7 @@ peer range) with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 from collections.abc import Mapping
@@ -19,8 +20,48 @@ DDS_PROFILE = "dds/fastdds_localhost.xml"
 MAX_DOMAIN_ID = 101  # the portable range on Linux is 0..101
 
 
-def random_domain_id(rng: random.Random | None = None) -> int:
-    return (rng or random).randint(1, MAX_DOMAIN_ID)
+# RTPS well-known ports (DDS-RTPS 2.x, 9.6.1.1): domain d uses 7400 + 250 d + offsets
+RTPS_PORT_BASE, RTPS_DOMAIN_GAIN = 7400, 250
+
+
+def _bound_udp_ports() -> set[int]:
+    ports: set[int] = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        with contextlib.suppress(OSError):
+            for line in Path(table).read_text().splitlines()[1:]:
+                local = line.split()[1]
+                ports.add(int(local.rsplit(":", 1)[1], 16))
+    return ports
+
+
+def domains_in_use() -> set[int]:
+    """ROS domains with a DDS participant on this host (a UDP port in the domain's range)."""
+    used = set()
+    for port in _bound_udp_ports():
+        if port >= RTPS_PORT_BASE:
+            used.add((port - RTPS_PORT_BASE) // RTPS_DOMAIN_GAIN)
+    return used
+
+
+def free_domain_id(rng: random.Random | None = None) -> int:
+    """A random ROS_DOMAIN_ID that nobody on this host uses now (nor its neighbours: up to 160
+    participants, a domain's unicast ports reach into the next one's range).
+
+    Why: two runs on the same domain exchange samples (measurements, commands, snapshots)
+    and corrupt each other's recordings and controller states; a plain random choice
+    collides often when several runs share a host. (Two runs starting in the same instant can
+    still pick the same domain: this check is not a lock.)
+    """
+    rng = rng or random.Random()
+    used = domains_in_use()
+    candidates = [d for d in range(1, MAX_DOMAIN_ID + 1)
+                  if not {d - 1, d, d + 1} & used]
+    if not candidates:
+        candidates = [d for d in range(1, MAX_DOMAIN_ID + 1) if d not in used]
+    if not candidates:
+        raise RuntimeError("every ROS_DOMAIN_ID 1..101 is in use on this host")
+    return rng.choice(candidates)
+
 
 
 def ros_environment(

@@ -24,7 +24,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from spm_sim.paths import config_dir
-from spm_sim.runtime.dds import random_domain_id, ros_environment
+from spm_sim.runtime.dds import free_domain_id, ros_environment
 from spm_sim.runtime.shm import remove_stale_fastdds_segments
 
 LOG = logging.getLogger("spm_aec.launch")
@@ -121,7 +121,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
                        ("clock_every", args.clock_every)):
         if value is not None:
             overrides[key] = value
-    domain = args.domain_id if args.domain_id is not None else random_domain_id()
+    domain = args.domain_id if args.domain_id is not None else free_domain_id()
     return RunPlan(scenario, kinds, params_file, machine_params, output, log_dir, domain,
                    args.composed, overrides, args.stats_json, args.spawn)
 

@@ -21,11 +21,9 @@ Exit status: 0 every machine reproduced its commands, 1 some did not (or did not
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 import math
 import os
-import random
 import signal
 import sys
 import tempfile
@@ -37,54 +35,13 @@ from typing import Any
 
 from spm_sim import topics
 from spm_sim.paths import config_dir
-from spm_sim.runtime.dds import MAX_DOMAIN_ID
+from spm_sim.runtime.dds import free_domain_id
 
 LOG = logging.getLogger("spm_aec.replay")
 
 DEFAULT_TOLERANCE = 1e-12
 RESEND_S = 0.5
-# RTPS well-known ports (DDS-RTPS 2.x, 9.6.1.1): domain d uses 7400 + 250 d + offsets
-RTPS_PORT_BASE, RTPS_DOMAIN_GAIN = 7400, 250
 NS_PER_S = 1_000_000_000
-
-
-# ----------------------------------------------------------------------------- ROS domain
-def _bound_udp_ports() -> set[int]:
-    ports: set[int] = set()
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
-        with contextlib.suppress(OSError):
-            for line in Path(table).read_text().splitlines()[1:]:
-                local = line.split()[1]
-                ports.add(int(local.rsplit(":", 1)[1], 16))
-    return ports
-
-
-def domains_in_use() -> set[int]:
-    """ROS domains with a DDS participant on this host (a UDP port in the domain's range)."""
-    used = set()
-    for port in _bound_udp_ports():
-        if port >= RTPS_PORT_BASE:
-            used.add((port - RTPS_PORT_BASE) // RTPS_DOMAIN_GAIN)
-    return used
-
-
-def free_domain_id(rng: random.Random | None = None) -> int:
-    """A random ROS_DOMAIN_ID that nobody on this host uses now (nor its neighbours: up to 160
-    participants, a domain's unicast ports reach into the next one's range).
-
-    Why: two runs on the same domain exchange samples (measurements, commands, snapshots)
-    and corrupt each other's recordings and controller states; random_domain_id() alone
-    collides often when several runs share a host.
-    """
-    rng = rng or random.Random()
-    used = domains_in_use()
-    candidates = [d for d in range(1, MAX_DOMAIN_ID + 1)
-                  if not {d - 1, d, d + 1} & used]
-    if not candidates:
-        candidates = [d for d in range(1, MAX_DOMAIN_ID + 1) if d not in used]
-    if not candidates:
-        raise RuntimeError("every ROS_DOMAIN_ID 1..101 is in use on this host")
-    return rng.choice(candidates)
 
 
 # ----------------------------------------------------------------------------- recording
