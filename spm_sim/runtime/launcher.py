@@ -344,8 +344,21 @@ def pss_mb(pid: int) -> float:
     return float("nan")
 
 
-def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str]) -> tuple[int, Progress]:
-    """Follow the run until the simulator exits; returns its exit code."""
+class StopRequest:
+    """SIGINT/SIGTERM handler that only records the request: the launcher then stops every
+    process in order. (Raising KeyboardInterrupt inside rclpy's C++ calls can surface as a
+    RuntimeError instead, and a second Ctrl-C must not cut the orderly stop short.)"""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.requested = True
+
+
+def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str], progress: Progress,
+          stop: StopRequest) -> int | None:
+    """Follow the run until the simulator exits (its exit code) or a stop is requested."""
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "RMW_IMPLEMENTATION") if k in env})
     if "FASTDDS_DEFAULT_PROFILES_FILE" in env:
@@ -358,8 +371,7 @@ def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str]) -> tuple[int, P
     from spm_sim import topics
     from spm_sim.runtime.qos import STATUS_QOS
 
-    progress = Progress()
-    # Ctrl-C must reach launch() as KeyboardInterrupt, so rclpy installs no handler here
+    # the launcher's own StopRequest handles Ctrl-C, so rclpy installs no handler here
     rclpy.init(args=["--ros-args", "--disable-stdout-logs"],
                signal_handler_options=SignalHandlerOptions.NO)
     node = Node("launcher")
@@ -367,7 +379,7 @@ def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str]) -> tuple[int, P
     sim = procs.procs["simulator"]
     reported_dead: set[str] = set()
     try:
-        while sim.poll() is None:
+        while sim.poll() is None and not stop.requested:
             rclpy.spin_once(node, timeout_sec=0.1)
             if progress.running_since is not None and not procs.memory_mb:
                 procs.memory_mb = {name: pss_mb(p.pid) for name, p in procs.procs.items()}
@@ -377,13 +389,13 @@ def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str]) -> tuple[int, P
                     reported_dead.add(name)
                     LOG.warning("%s exited (code %s) during the run", name, proc.returncode)
         deadline = time.monotonic() + 1.0  # the last status messages
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not stop.requested:
             rclpy.spin_once(node, timeout_sec=0.05)
     finally:
         progress.done()
         node.destroy_node()
         rclpy.try_shutdown()
-    return sim.returncode, progress
+    return None if stop.requested else sim.returncode
 
 
 def summarize(plan: RunPlan, code: int, progress: Progress, wall: float, startup: float) -> str:
@@ -432,10 +444,10 @@ def launch(plan: RunPlan) -> int:
     env["PYTHONUNBUFFERED"] = "1"
     procs = ProcessSet(env, plan.log_dir)
     t_start = time.monotonic()
-    interrupted = False
-    code = 1
+    code: int | None = 1
     progress = Progress()
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    stop = StopRequest()
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if plan.output:
             procs.start("recorder", executable("recorder") + recorder_args(plan))
@@ -446,32 +458,31 @@ def launch(plan: RunPlan) -> int:
                                 for j in range(1, len(plan.kinds) + 1)])
         else:
             for j in range(1, len(plan.kinds) + 1):
-                procs.start(f"controller_{j:02d}", executable("controller")
-                            + controller_args(plan, j))
-        procs.start("simulator", executable("simulator") + simulator_args(plan))
-        LOG.info("started %d processes on ROS_DOMAIN_ID %d; logs in %s",
-                 len(procs.procs), plan.domain_id, plan.log_dir)
-        code, progress = watch(plan, procs, env)
-    except KeyboardInterrupt:
-        interrupted = True
-        LOG.warning("interrupted: stopping every process")
-        code = 130
+                if not stop.requested:
+                    procs.start(f"controller_{j:02d}", executable("controller")
+                                + controller_args(plan, j))
+        if not stop.requested:
+            procs.start("simulator", executable("simulator") + simulator_args(plan))
+            LOG.info("started %d processes on ROS_DOMAIN_ID %d; logs in %s",
+                     len(procs.procs), plan.domain_id, plan.log_dir)
+            code = watch(plan, procs, env, progress, stop)
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the stop
+        if stop.requested:
+            code = None
+            LOG.warning("interrupted: stopping every process")
         procs.stop(procs.running("simulator"))
         procs.stop(procs.running("controller"))
-        time.sleep(0.5)  # let the recorder take the last messages
-        procs.stop(procs.running("recorder"))
+        procs.stop(procs.running("recorder"))  # it drains what is in flight, then closes
         procs.close_zygote()
         remove_stale_fastdds_segments()
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    code = 130 if code is None else code
     wall = time.monotonic() - t_start
     startup = (progress.running_since or time.monotonic()) - t_start
     print(summarize(plan, code, progress, wall, startup), flush=True)
     if plan.stats_path:
         write_stats(plan, code, progress, procs, startup, wall)
-    if interrupted:
-        return 130
     return code
 
 

@@ -1,13 +1,14 @@
 """QoS of the project's topics: the one place for them.
 
-Lockstep traffic is reliable with a short history: a sample is answered before the next is
-sent, so depth 10 never overflows, and a lost sample would stall the run. Status and events
+Lockstep traffic is reliable (a lost sample would stall the run). A controller answers a
+sample before the next is sent; the depth of 100 is for the recorder, which takes every
+topic and may fall a few steps behind on a loaded host. Status and events
 are transient-local so that a late joiner (launcher, recorder) still gets the latest.
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-MEASUREMENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+MEASUREMENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 COMMAND_QOS = MEASUREMENT_QOS

@@ -14,6 +14,7 @@ a killed recorder leaves every complete chunk readable by a streaming reader.
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 import time
 from pathlib import Path
@@ -23,6 +24,7 @@ from mcap.writer import CompressionType, Writer
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 
 from spm_sim import topics
@@ -30,7 +32,7 @@ from spm_sim.analysis.bag import METADATA_NAME
 from spm_sim.analysis.schema import ros2msg_schema, schema_name
 from spm_sim.cli import software_version
 from spm_sim.runtime import qos
-from spm_sim.runtime.spin import spin_until_shutdown
+from spm_sim.runtime.spin import make_executor
 from spm_sim.scenario import load_scenario
 
 CHUNK_BYTES = 1 << 20  # a killed recorder loses at most the chunk being filled
@@ -118,6 +120,7 @@ class RecorderNode(Node):
             "run_overrides": overrides,
         }
         self.writer = McapRunWriter(Path(output), metadata)
+        self.last_message = time.monotonic()
         self.subscriptions_by_topic = {}
         for topic, type_name, profile in run_topics(n_machines):
             channel = self.writer.add_channel(topic, type_name)
@@ -149,6 +152,7 @@ class RecorderNode(Node):
 
     def on_message(self, channel: int, data: bytes) -> None:
         self.writer.write(channel, data, time.time_ns())
+        self.last_message = time.monotonic()
 
     def close(self) -> None:
         self.writer.close()
@@ -156,8 +160,37 @@ class RecorderNode(Node):
             f"closed {self.writer.path}: {self.writer.messages} messages")
 
 
+DRAIN_QUIET_S = 0.5  # on a stop request, record until nothing came for this long
+DRAIN_MAX_S = 10.0
+
+
+class StopRequest:
+    """SIGINT/SIGTERM only set a flag, so that the recorder can still take what is in flight
+    (a recorder lagging a few steps behind would otherwise lose the end of the run)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self)
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.requested = True
+
+
+def record(node: RecorderNode, stop: StopRequest) -> None:
+    executor = make_executor()
+    executor.add_node(node)
+    while rclpy.ok() and not stop.requested:
+        executor.spin_once(timeout_sec=0.1)
+    drain_until = time.monotonic() + DRAIN_MAX_S
+    while rclpy.ok() and time.monotonic() < drain_until \
+            and time.monotonic() - node.last_message < DRAIN_QUIET_S:
+        executor.spin_once(timeout_sec=0.05)
+
+
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
     try:
         node = RecorderNode()
     except (ValueError, OSError) as exc:
@@ -165,8 +198,8 @@ def main(args: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         return 2
     try:
-        spin_until_shutdown([node])
-    except (KeyboardInterrupt, ExternalShutdownException):
+        record(node, stop)
+    except ExternalShutdownException:
         pass
     finally:
         node.close()
