@@ -332,6 +332,21 @@ class SimulatorNode(Node):
         self.publish_status(SimulatorStatus.STATE_ERROR, "interrupted")
         return EXIT_INTERRUPTED
 
+    def wait_until_delivered(self, budget_s: float = 10.0) -> None:
+        """Before the writers go away, let every reader (recorder, launcher) acknowledge
+        everything: a reliable reader that lost a datagram still needs its repair."""
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + budget_s
+        pubs = [self.snapshot_pub, self.status_pub, self.events_pub, *self.measurement_pubs]
+        for pub in pubs:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not pub.wait_for_all_acked(Duration(seconds=remaining)):
+                self.get_logger().warning(
+                    f"{pub.topic_name}: not every sample acknowledged by its readers")
+                return
+        self.spin_until(time.monotonic() + 0.2)
+
     def summary(self) -> str:
         wall = time.monotonic() - self.wall_start
         steps = self.sim.step_index
@@ -354,8 +369,7 @@ def main(args: list[str] | None = None) -> int:
     code = EXIT_INTERRUPTED
     try:
         code = node.run()
-        # give subscribers a moment to take the last messages before the writers go away
-        node.spin_until(time.monotonic() + 0.5)
+        node.wait_until_delivered()
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_INTERRUPTED
     finally:

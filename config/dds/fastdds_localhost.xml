@@ -18,6 +18,10 @@
           <address>127.0.0.1</address>
         </interfaceWhiteList>
         <maxInitialPeersRange>160</maxInitialPeersRange>
+        <!-- bursts of 54+ samples per step: ask for large socket buffers (the kernel caps
+             them at net.core.rmem_max / wmem_max) -->
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="spm_aec_localhost" is_default_profile="true">
@@ -33,5 +37,16 @@
         </builtin>
       </rtps>
     </participant>
+    <!-- A datagram dropped under load leaves a gap that a reliable reader waits on until the
+         writer's next heartbeat (3 s by default): repair within 50 ms instead, so a lagging
+         recorder or launcher catches up well within the run. -->
+    <data_writer profile_name="spm_aec_writer" is_default_profile="true">
+      <times>
+        <heartbeat_period>
+          <sec>0</sec>
+          <nanosec>50000000</nanosec>
+        </heartbeat_period>
+      </times>
+    </data_writer>
   </profiles>
 </dds>

@@ -307,7 +307,7 @@ class Progress:
 
     def update(self, status) -> None:
         self.last = status
-        if status.state == 1 and self.running_since is None:
+        if status.state >= 1 and self.running_since is None:
             self.running_since = time.monotonic()
         if status.state >= 2:
             self.final = status
@@ -356,31 +356,54 @@ class StopRequest:
         self.requested = True
 
 
-def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str], progress: Progress,
+class StatusWatcher:
+    """The launcher's own node: follows /grid/status. Created before any process starts, so
+    it is discovered with everyone else and sees the run from its first step."""
+
+    def __init__(self, env: dict[str, str], progress: Progress) -> None:
+        # Fast DDS reads its profile from the environment: this process joins the run's
+        # domain with the same settings as its children.
+        for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "RMW_IMPLEMENTATION",
+                    "FASTDDS_DEFAULT_PROFILES_FILE"):
+            if key in env:
+                os.environ[key] = env[key]
+        import rclpy
+        import rclpy.executors
+        from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
+        from spm_msgs.msg import SimulatorStatus
+
+        from spm_sim import topics
+        from spm_sim.runtime.qos import STATUS_QOS
+
+        self._rclpy = rclpy
+        # the launcher's own StopRequest handles Ctrl-C, so rclpy installs no handler here
+        rclpy.init(args=["--ros-args", "--disable-stdout-logs"],
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node("launcher")
+        self.node.create_subscription(SimulatorStatus, topics.STATUS, progress.update,
+                                      STATUS_QOS)
+        self.executor = rclpy.executors.SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+
+    def take_all(self, timeout: float) -> None:
+        self.executor.spin_once(timeout_sec=timeout)
+        for _ in range(100):  # everything already waiting, not one callback per pass
+            self.executor.spin_once(timeout_sec=0.0)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self._rclpy.try_shutdown()
+
+
+def watch(procs: ProcessSet, watcher: StatusWatcher, progress: Progress,
           stop: StopRequest) -> int | None:
     """Follow the run until the simulator exits (its exit code) or a stop is requested."""
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                           "RMW_IMPLEMENTATION") if k in env})
-    if "FASTDDS_DEFAULT_PROFILES_FILE" in env:
-        os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = env["FASTDDS_DEFAULT_PROFILES_FILE"]
-    import rclpy
-    from rclpy.node import Node
-    from rclpy.signals import SignalHandlerOptions
-    from spm_msgs.msg import SimulatorStatus
-
-    from spm_sim import topics
-    from spm_sim.runtime.qos import STATUS_QOS
-
-    # the launcher's own StopRequest handles Ctrl-C, so rclpy installs no handler here
-    rclpy.init(args=["--ros-args", "--disable-stdout-logs"],
-               signal_handler_options=SignalHandlerOptions.NO)
-    node = Node("launcher")
-    node.create_subscription(SimulatorStatus, topics.STATUS, progress.update, STATUS_QOS)
     sim = procs.procs["simulator"]
     reported_dead: set[str] = set()
     try:
         while sim.poll() is None and not stop.requested:
-            rclpy.spin_once(node, timeout_sec=0.1)
+            watcher.take_all(0.1)
             if progress.running_since is not None and not procs.memory_mb:
                 procs.memory_mb = {name: pss_mb(p.pid) for name, p in procs.procs.items()}
             for name, proc in procs.procs.items():
@@ -390,11 +413,9 @@ def watch(plan: RunPlan, procs: ProcessSet, env: dict[str, str], progress: Progr
                     LOG.warning("%s exited (code %s) during the run", name, proc.returncode)
         deadline = time.monotonic() + 1.0  # the last status messages
         while time.monotonic() < deadline and not stop.requested:
-            rclpy.spin_once(node, timeout_sec=0.05)
+            watcher.take_all(0.05)
     finally:
         progress.done()
-        node.destroy_node()
-        rclpy.try_shutdown()
     return None if stop.requested else sim.returncode
 
 
@@ -448,6 +469,7 @@ def launch(plan: RunPlan) -> int:
     progress = Progress()
     stop = StopRequest()
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    watcher = StatusWatcher(env, progress)
     try:
         if plan.output:
             procs.start("recorder", executable("recorder") + recorder_args(plan))
@@ -465,7 +487,7 @@ def launch(plan: RunPlan) -> int:
             procs.start("simulator", executable("simulator") + simulator_args(plan))
             LOG.info("started %d processes on ROS_DOMAIN_ID %d; logs in %s",
                      len(procs.procs), plan.domain_id, plan.log_dir)
-            code = watch(plan, procs, env, progress, stop)
+            code = watch(procs, watcher, progress, stop)
     finally:
         if stop.requested:
             code = None
@@ -474,6 +496,7 @@ def launch(plan: RunPlan) -> int:
         procs.stop(procs.running("controller"))
         procs.stop(procs.running("recorder"))  # it drains what is in flight, then closes
         procs.close_zygote()
+        watcher.close()
         remove_stale_fastdds_segments()
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -183,6 +183,7 @@ def record(node: RecorderNode, stop: StopRequest) -> None:
     while rclpy.ok() and not stop.requested:
         executor.spin_once(timeout_sec=0.1)
     drain_until = time.monotonic() + DRAIN_MAX_S
+    node.last_message = max(node.last_message, time.monotonic())  # quiet counted from now
     while rclpy.ok() and time.monotonic() < drain_until \
             and time.monotonic() - node.last_message < DRAIN_QUIET_S:
         executor.spin_once(timeout_sec=0.05)
