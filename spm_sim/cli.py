@@ -16,7 +16,7 @@ def software_version() -> str:
         return "0+source"
 
 
-# subcommand -> module providing `add_arguments(parser)` and `main(args) -> int`
+# subcommand -> module whose `main(argv) -> int` parses the rest of the command line
 SUBCOMMANDS = {
     "run": ("spm_sim.runtime.launcher", "run a scenario: simulator + one controller per machine"),
     "analyze": ("spm_sim.analysis.cli", "analyze recorded MCAP runs"),
