@@ -196,41 +196,40 @@ class _RosbagsDecoder:
         return message
 
 
-class _McapRos2Decoder:
+class _CompiledDecoder:
+    """A decoder function compiled per schema; subclasses say how (``_compile``)."""
+
+    def __init__(self) -> None:
+        self._decoders: dict[str, Callable[[bytes], Any]] = {}
+
+    def _compile(self, name: str, key: str, text: str) -> Callable[[bytes], Any]:
+        raise NotImplementedError
+
+    def add_schema(self, name: str, encoding: str, data: bytes) -> None:
+        if encoding != "ros2msg":
+            raise ValueError(f"schema encoding {encoding!r} (only ros2msg is supported)")
+        key = schema_name(name)
+        if key not in self._decoders:
+            self._decoders[key] = self._compile(name, key, data.decode("utf-8"))
+
+    def decode(self, typename: str, data: bytes) -> Any:
+        return self._decoders[schema_name(typename)](data)
+
+
+class _McapRos2Decoder(_CompiledDecoder):
     """CDR decoding with mcap_ros2's dynamic decoders (pure Python, slower)."""
 
-    def __init__(self) -> None:
+    def _compile(self, name: str, key: str, text: str) -> Callable[[bytes], Any]:
         from mcap_ros2._dynamic import generate_dynamic
 
-        self._generate = generate_dynamic
-        self._decoders: dict[str, Callable[[bytes], Any]] = {}
-
-    def add_schema(self, name: str, encoding: str, data: bytes) -> None:
-        if encoding != "ros2msg":
-            raise ValueError(f"schema encoding {encoding!r} (only ros2msg is supported)")
-        key = schema_name(name)
-        if key not in self._decoders:
-            self._decoders[key] = self._generate(name, data.decode("utf-8"))[name]
-
-    def decode(self, typename: str, data: bytes) -> Any:
-        return self._decoders[schema_name(typename)](data)
+        return generate_dynamic(name, text)[name]
 
 
-class _NumpyDecoder:
+class _NumpyDecoder(_CompiledDecoder):
     """schema.cdr_decoder: primitive arrays straight into numpy (the default, fastest)."""
 
-    def __init__(self) -> None:
-        self._decoders: dict[str, Callable[[bytes], Any]] = {}
-
-    def add_schema(self, name: str, encoding: str, data: bytes) -> None:
-        if encoding != "ros2msg":
-            raise ValueError(f"schema encoding {encoding!r} (only ros2msg is supported)")
-        key = schema_name(name)
-        if key not in self._decoders:
-            self._decoders[key] = cdr_decoder(key, data.decode("utf-8"))
-
-    def decode(self, typename: str, data: bytes) -> Any:
-        return self._decoders[schema_name(typename)](data)
+    def _compile(self, name: str, key: str, text: str) -> Callable[[bytes], Any]:
+        return cdr_decoder(key, text)
 
 
 _DECODERS: dict[str, Callable[[], Any]] = {

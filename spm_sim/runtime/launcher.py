@@ -26,6 +26,7 @@ from pathlib import Path
 from spm_sim.paths import config_dir
 from spm_sim.runtime.dds import free_domain_id, ros_environment
 from spm_sim.runtime.shm import remove_stale_fastdds_segments
+from spm_sim.runtime.spin import StopRequest
 
 LOG = logging.getLogger("spm_aec.launch")
 PACKAGE = "spm_aec"
@@ -52,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-step wall-clock deadline for the commands, s")
     p.add_argument("--clock-every", type=int, default=None, metavar="N",
                    help="publish /clock every N-th sample (simulator default: 10)")
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID (default: a random one not in use here)")
     p.add_argument("--log-dir", type=Path, default=None,
                    help="where each process's log goes (default: next to the output)")
     p.add_argument("--handshake-timeout", type=float, default=None,
@@ -344,18 +346,6 @@ def pss_mb(pid: int) -> float:
     return float("nan")
 
 
-class StopRequest:
-    """SIGINT/SIGTERM handler that only records the request: the launcher then stops every
-    process in order. (Raising KeyboardInterrupt inside rclpy's C++ calls can surface as a
-    RuntimeError instead, and a second Ctrl-C must not cut the orderly stop short.)"""
-
-    def __init__(self) -> None:
-        self.requested = False
-
-    def __call__(self, signum: int, frame: object) -> None:
-        self.requested = True
-
-
 class StatusWatcher:
     """The launcher's own node: follows /grid/status. Created before any process starts, so
     it is discovered with everyone else and sees the run from its first step."""
@@ -468,7 +458,7 @@ def launch(plan: RunPlan) -> int:
     code: int | None = 1
     progress = Progress()
     stop = StopRequest()
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = stop.install()
     watcher = StatusWatcher(env, progress)
     try:
         if plan.output:

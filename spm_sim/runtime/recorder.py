@@ -14,7 +14,6 @@ a killed recorder leaves every complete chunk readable by a streaming reader.
 from __future__ import annotations
 
 import importlib
-import signal
 import sys
 import time
 from pathlib import Path
@@ -32,7 +31,7 @@ from spm_sim.analysis.bag import METADATA_NAME
 from spm_sim.analysis.schema import ros2msg_schema, schema_name
 from spm_sim.cli import software_version
 from spm_sim.runtime import qos
-from spm_sim.runtime.spin import make_executor
+from spm_sim.runtime.spin import StopRequest, make_executor
 from spm_sim.scenario import load_scenario
 
 CHUNK_BYTES = 1 << 20  # a killed recorder loses at most the chunk being filled
@@ -164,19 +163,6 @@ DRAIN_QUIET_S = 0.5  # on a stop request, record until nothing came for this lon
 DRAIN_MAX_S = 10.0
 
 
-class StopRequest:
-    """SIGINT/SIGTERM only set a flag, so that the recorder can still take what is in flight
-    (a recorder lagging a few steps behind would otherwise lose the end of the run)."""
-
-    def __init__(self) -> None:
-        self.requested = False
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self)
-
-    def __call__(self, signum: int, frame: object) -> None:
-        self.requested = True
-
-
 def record(node: RecorderNode, stop: StopRequest) -> None:
     executor = make_executor()
     executor.add_node(node)
@@ -191,7 +177,8 @@ def record(node: RecorderNode, stop: StopRequest) -> None:
 
 def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopRequest()
+    stop = StopRequest()  # on a stop, the recorder still takes what is in flight
+    stop.install()
     try:
         node = RecorderNode()
     except (ValueError, OSError) as exc:

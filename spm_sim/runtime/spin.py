@@ -37,3 +37,20 @@ def spin_until_shutdown(nodes: Iterable[Node], executor: Executor | None = None)
         executor.add_node(node)
     while rclpy.ok():
         executor.spin_once(timeout_sec=SLICE_S)
+
+
+class StopRequest:
+    """SIGINT/SIGTERM handler that only records the request, for processes that must stop in
+    order: the launcher stops its children one group after another, the recorder still takes
+    what is in flight. (A KeyboardInterrupt raised inside rclpy's C++ calls can surface as a
+    RuntimeError instead, and a second Ctrl-C must not cut the orderly stop short.)"""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.requested = True
+
+    def install(self) -> dict:
+        """Handle SIGINT and SIGTERM; returns the previous handlers (to restore)."""
+        return {sig: signal.signal(sig, self) for sig in (signal.SIGINT, signal.SIGTERM)}
