@@ -118,6 +118,9 @@ class SimulatorNode(Node):
         self.clock_every = max(1, int(self.declare_parameter("clock_every", 10).value))
         self.expect_commands = bool(self.declare_parameter("expect_commands", True).value)
         self.wait_for_recorder = bool(self.declare_parameter("wait_for_recorder", False).value)
+        # observers of /grid/status (the launcher, the recorder) that must be matched before
+        # step 0, so that none of them misses the run
+        self.status_subscribers = int(self.declare_parameter("status_subscribers", 0).value)
         self.recorder_ready = False
         missing = self._choice("missing_command", runtime.get("missing_command", "hold"),
                                MISSING)
@@ -175,6 +178,8 @@ class SimulatorNode(Node):
         self.recorder_ready = bool(msg.data)
 
     def everyone_ready(self) -> bool:
+        if self.status_pub.get_subscription_count() < self.status_subscribers:
+            return False
         if self.wait_for_recorder and not (self.recorder_ready
                                            and self.snapshot_pub.get_subscription_count() > 0):
             return False
@@ -270,6 +275,9 @@ class SimulatorNode(Node):
         missing = [j + 1 for j in np.flatnonzero(~self.board.answered)]
         recorder = " recorder not ready;" if self.wait_for_recorder and not self.recorder_ready \
             else ""
+        watchers = self.status_pub.get_subscription_count()
+        if watchers < self.status_subscribers:
+            recorder += f" {watchers}/{self.status_subscribers} status subscribers matched;"
         self.get_logger().error(f"handshake timed out;{recorder} no answer from machines "
                                 f"{missing}")
         return False

@@ -189,6 +189,8 @@ def composed_args(plan: RunPlan) -> list[str]:
 def simulator_args(plan: RunPlan) -> list[str]:
     args = ["--ros-args", *ros_param("scenario", str(plan.scenario.source))]
     args += ros_param("wait_for_recorder", plan.output is not None)
+    # the launcher's status node, and the recorder when there is one
+    args += ros_param("status_subscribers", 2 if plan.output is not None else 1)
     for name, value in plan.sim_overrides.items():
         args += ros_param(name, value)
     return args
