@@ -34,6 +34,7 @@ setup(
             "simulator = spm_sim.node:main",
             "controller = aec_node.node:main",
             "controller_composed = aec_node.node:main_composed",
+            "composed = aec_node.node:main_system",
             "recorder = spm_sim.runtime.recorder:main",
             "launch_system = spm_sim.runtime.launcher:main",
             "spm_aec = spm_sim.cli:main",

@@ -160,6 +160,9 @@ def main(args: list[str] | None = None) -> int:
         rclpy.logging.get_logger("controller").error(f"bad configuration: {exc}")
         rclpy.try_shutdown()
         return 2
+    except KeyboardInterrupt:  # stopped while starting (the launcher stops a failed start-up)
+        rclpy.try_shutdown()
+        return 130
     try:
         spin_until_shutdown([node])
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -170,13 +173,10 @@ def main(args: list[str] | None = None) -> int:
     return 0
 
 
-def main_composed(args: list[str] | None = None) -> int:
-    """All controllers as nodes of one process (fast batch runs; same numbers).
-
-    Parameters: machines (list of 1-based indices) plus everything a single controller takes;
-    each node gets its own machine_index and namespace.
-    """
-    rclpy.init(args=args)
+def composed_controllers(args: list[str] | None) -> list[ControllerNode]:
+    """The controller nodes of a composed process, from its parameters: machines (list of
+    1-based indices) plus everything a single controller takes; each node gets its own
+    machine_index and namespace. Raises ValueError/TypeError on a bad configuration."""
     bootstrap = Node("controllers", automatically_declare_parameters_from_overrides=True)
     try:
         machines = [int(j) for j in bootstrap.get_parameter_or(
@@ -188,18 +188,25 @@ def main_composed(args: list[str] | None = None) -> int:
         if not machines:
             raise ValueError("parameter machines (list of 1-based machine indices) is empty")
         lean = lean_requested(args)
-        nodes = [ControllerNode(
+        return [ControllerNode(
             namespace=topics.machine_namespace(j), use_global_arguments=False,
             start_parameter_services=not lean,
             parameter_overrides=[Parameter(k, value=v) for k, v in shared.items()]
             + [Parameter("machine_index", value=j), Parameter("use_sim_time", value=use_sim_time)],
         ) for j in machines]
-    except (ValueError, TypeError) as exc:
-        bootstrap.get_logger().error(f"bad configuration: {exc}")
+    finally:
         bootstrap.destroy_node()
+
+
+def main_composed(args: list[str] | None = None) -> int:
+    """All controllers as nodes of one process (`ros2 run spm_aec controller_composed`)."""
+    rclpy.init(args=args)
+    try:
+        nodes = composed_controllers(args)
+    except (ValueError, TypeError) as exc:
+        rclpy.logging.get_logger("controllers").error(f"bad configuration: {exc}")
         rclpy.try_shutdown()
         return 2
-    bootstrap.destroy_node()
     try:
         spin_until_shutdown(nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -209,6 +216,36 @@ def main_composed(args: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def main_system(args: list[str] | None = None) -> int:
+    """The simulator and all controllers as nodes of one process (`ros2 run spm_aec
+    composed`): the launcher's --composed mode for fast batch runs. Fast DDS delivers between
+    nodes of one process without a transport; the numbers are those of separate processes.
+    Takes the simulator's parameters and the controllers' (machines, kind, ...) together;
+    the exit code is the simulator's."""
+    from spm_sim.node import CONFIG_ERRORS, EXIT_CONFIG, SimulatorNode, run_to_end
+    from spm_sim.runtime.spin import install_sigterm_as_shutdown
+
+    rclpy.init(args=args)
+    install_sigterm_as_shutdown()
+    nodes: list[Node] = []
+    try:
+        nodes = composed_controllers(args)
+        simulator = SimulatorNode()
+    except (*CONFIG_ERRORS, TypeError) as exc:
+        rclpy.logging.get_logger("composed").error(f"bad configuration: {exc}")
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        return EXIT_CONFIG
+    simulator.host(nodes)
+    try:
+        return run_to_end(simulator)
+    finally:
+        for node in [*nodes, simulator]:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

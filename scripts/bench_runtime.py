@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Benchmark of the ROS 2 runtime: lockstep steps/s, start-up to all matched, memory.
 
-Runs scenario S2 through the real launcher in four layouts (54 controller processes or all
-controllers composed in one process; with and without the MCAP recorder) and prints, per
+Runs scenario S2 through the real launcher in four layouts (54 controller processes, or the
+simulator and all controllers composed in one process; with and without the MCAP recorder,
+which is always a process of its own) and prints, per
 layout: start-up to the first step, lockstep steps/s, missed deadlines, PSS per controller
 process and the recorder's cost, side by side with the targets of the runtime issue and the
 figures measured when the project was planned (environment-facts.md: 51-64 steps/s with 54

@@ -248,6 +248,12 @@ class SimulatorNode(Node):
         status.message = message
         self.status_pub.publish(status)
 
+    def host(self, nodes: list[Node]) -> None:
+        """Spin these nodes of the same process in the simulator's loop (composed mode: Fast
+        DDS then hands their messages over in-process, without a transport)."""
+        for node in nodes:
+            self.spin_executor.add_node(node)
+
     # --- the loop --------------------------------------------------------------------------
     def spin_until(self, wall_deadline: float, done=lambda: False) -> None:
         while rclpy.ok() and not done():
@@ -272,7 +278,7 @@ class SimulatorNode(Node):
                 last_report = ready
             if self.everyone_ready():
                 return True
-        missing = [j + 1 for j in np.flatnonzero(~self.board.answered)]
+        missing = [int(j) + 1 for j in np.flatnonzero(~self.board.answered)]
         recorder = " recorder not ready;" if self.wait_for_recorder and not self.recorder_ready \
             else ""
         watchers = self.status_pub.get_subscription_count()
@@ -364,26 +370,34 @@ class SimulatorNode(Node):
                 f"{self.board.missed_total}")
 
 
+CONFIG_ERRORS = (ScenarioError, ValueError, FileNotFoundError)
+
+
+def run_to_end(node: SimulatorNode) -> int:
+    """Run the scenario and let every reader take the last samples; the exit code."""
+    try:
+        code = node.run()
+        node.wait_until_delivered()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = EXIT_INTERRUPTED
+    return code
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of `ros2 run spm_aec simulator`; exit code says how the run ended."""
     rclpy.init(args=args)
     install_sigterm_as_shutdown()
     try:
         node = SimulatorNode()
-    except (ScenarioError, ValueError, FileNotFoundError) as exc:
+    except CONFIG_ERRORS as exc:
         rclpy.logging.get_logger("simulator").error(f"bad configuration: {exc}")
         rclpy.try_shutdown()
         return EXIT_CONFIG
-    code = EXIT_INTERRUPTED
     try:
-        code = node.run()
-        node.wait_until_delivered()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = EXIT_INTERRUPTED
+        return run_to_end(node)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-    return code
 
 
 if __name__ == "__main__":

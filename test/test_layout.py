@@ -13,8 +13,8 @@ from ament_index_python.packages import get_package_prefix, get_package_share_di
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
-EXECUTABLES = {"simulator", "controller", "controller_composed", "recorder", "launch_system",
-               "spm_aec"}
+EXECUTABLES = {"simulator", "controller", "controller_composed", "composed", "recorder",
+               "launch_system", "spm_aec"}
 
 
 def ros2_run_path(package: str, executable: str) -> Path:

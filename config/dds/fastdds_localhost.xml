@@ -30,6 +30,18 @@
         <userTransports>
           <transport_id>spm_udp_loopback</transport_id>
         </userTransports>
+        <!-- No XTypes type propagation: every process here has the message types compiled
+             in, and the TypeLookup service's discovery traffic is what eProsima advises
+             disabling under heavy discovery load; its reply thread (dds.tls.replies) was
+             seen to crash a controller during start-up with 56 participants (Fast DDS 3.2). -->
+        <propertiesPolicy>
+          <properties>
+            <property>
+              <name>fastdds.type_propagation</name>
+              <value>disabled</value>
+            </property>
+          </properties>
+        </propertiesPolicy>
         <builtin>
           <initialPeersList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>

@@ -46,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MCAP file to write (default: runs/<scenario>_<kind>_<time>.mcap)")
     p.add_argument("--no-record", action="store_true", help="run without the recorder")
     p.add_argument("--composed", action="store_true",
-                   help="all controllers as nodes of one process (fast batch runs)")
+                   help="the simulator and all controllers as nodes of one process "
+                   "(fast batch runs)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default=None)
     p.add_argument("--t-end", type=float, default=None, help="override the scenario horizon, s")
     p.add_argument("--deadline", type=float, default=None,
@@ -170,13 +171,13 @@ def controller_args(plan: RunPlan, j: int) -> list[str]:
 
 
 def composed_args(plan: RunPlan) -> list[str]:
+    """The controllers' ROS arguments of the composed process (simulator_args follow)."""
     from aec_node.node import LEAN_FLAG
 
     kinds = sorted(set(plan.kinds))
     if len(kinds) != 1:
         raise ValueError("composed mode needs one controller kind for all machines")
-    args = [LEAN_FLAG, "--ros-args", "-r", "__node:=controllers",
-            "--params-file", str(plan.params_file)]
+    args = [LEAN_FLAG, "--ros-args", "--params-file", str(plan.params_file)]
     args += ["-p", f"machines:=[{','.join(str(j) for j in range(1, len(plan.kinds) + 1))}]"]
     args += ros_param("kind", kinds[0]) + ros_param("n_machines", len(plan.kinds))
     args += ros_param("dt_control", float(plan.scenario.dt_control))
@@ -373,19 +374,34 @@ class StatusWatcher:
         rclpy.init(args=["--ros-args", "--disable-stdout-logs"],
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node("launcher")
-        self.node.create_subscription(SimulatorStatus, topics.STATUS, progress.update,
+        self.taken = 0
+        self.node.create_subscription(SimulatorStatus, topics.STATUS, self._on_status,
                                       STATUS_QOS)
+        self._progress = progress
         self.executor = rclpy.executors.SingleThreadedExecutor()
         self.executor.add_node(self.node)
 
+    def _on_status(self, msg) -> None:
+        self.taken += 1
+        self._progress.update(msg)
+
     def take_all(self, timeout: float) -> None:
+        """Wait up to timeout for a status message, then take whatever else is waiting.
+        (Stops at the first empty pass: each pass of this Python executor costs ~0.1 ms of
+        CPU, which at one status per step was a third of a core.)"""
         self.executor.spin_once(timeout_sec=timeout)
-        for _ in range(100):  # everything already waiting, not one callback per pass
+        for _ in range(100):
+            before = self.taken
             self.executor.spin_once(timeout_sec=0.0)
+            if self.taken == before:
+                return
 
     def close(self) -> None:
         self.node.destroy_node()
         self._rclpy.try_shutdown()
+
+
+EXIT_HANDSHAKE_FAILED = 4  # as the simulator's
 
 
 def watch(procs: ProcessSet, watcher: StatusWatcher, progress: Progress,
@@ -402,7 +418,13 @@ def watch(procs: ProcessSet, watcher: StatusWatcher, progress: Progress,
                 if name.startswith("controller") and proc.poll() is not None \
                         and name not in reported_dead:
                     reported_dead.add(name)
-                    LOG.warning("%s exited (code %s) during the run", name, proc.returncode)
+                    log = procs.log_dir / f"{name}.log"
+                    if progress.running_since is None:  # the handshake can never complete
+                        LOG.error("%s exited (code %s) before the run started; stopping "
+                                  "(see %s)", name, proc.returncode, log)
+                        return EXIT_HANDSHAKE_FAILED
+                    LOG.warning("%s exited (code %s) during the run (see %s)", name,
+                                proc.returncode, log)
         deadline = time.monotonic() + 1.0  # the last status messages
         while time.monotonic() < deadline and not stop.requested:
             watcher.take_all(0.05)
@@ -452,6 +474,24 @@ def write_stats(plan: RunPlan, code: int, progress: Progress, procs: ProcessSet,
     plan.stats_path.write_text(json.dumps(stats, indent=1) + "\n")
 
 
+def start_controllers(procs: ProcessSet, plan: RunPlan, stop: StopRequest) -> None:
+    """One process per machine: forked from the zygote, or each started as ros2 run would."""
+    if plan.spawn == "fork":
+        procs.start_forked([(f"controller_{j:02d}", controller_args(plan, j))
+                            for j in range(1, len(plan.kinds) + 1)])
+        return
+    for j in range(1, len(plan.kinds) + 1):
+        if not stop.requested:
+            procs.start(f"controller_{j:02d}", executable("controller") + controller_args(plan, j))
+
+
+def simulator_command(plan: RunPlan) -> list[str]:
+    """The simulator; in composed mode with every controller as a node of its process."""
+    if plan.composed:
+        return executable("composed") + composed_args(plan) + simulator_args(plan)[1:]
+    return executable("simulator") + simulator_args(plan)
+
+
 def launch(plan: RunPlan) -> int:
     env = ros_environment(plan.domain_id, many_participants=True)
     env["PYTHONUNBUFFERED"] = "1"
@@ -465,18 +505,10 @@ def launch(plan: RunPlan) -> int:
     try:
         if plan.output:
             procs.start("recorder", executable("recorder") + recorder_args(plan))
-        if plan.composed:
-            procs.start("controllers", executable("controller_composed") + composed_args(plan))
-        elif plan.spawn == "fork":
-            procs.start_forked([(f"controller_{j:02d}", controller_args(plan, j))
-                                for j in range(1, len(plan.kinds) + 1)])
-        else:
-            for j in range(1, len(plan.kinds) + 1):
-                if not stop.requested:
-                    procs.start(f"controller_{j:02d}", executable("controller")
-                                + controller_args(plan, j))
+        if not plan.composed:
+            start_controllers(procs, plan, stop)
         if not stop.requested:
-            procs.start("simulator", executable("simulator") + simulator_args(plan))
+            procs.start("simulator", simulator_command(plan))
             LOG.info("started %d processes on ROS_DOMAIN_ID %d; logs in %s",
                      len(procs.procs), plan.domain_id, plan.log_dir)
             code = watch(procs, watcher, progress, stop)

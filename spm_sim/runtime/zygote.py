@@ -48,27 +48,59 @@ def run_child(job: dict, main) -> None:
         os._exit(code)
 
 
+def exit_note(status: int) -> str:
+    if os.WIFSIGNALED(status):
+        sig = os.WTERMSIG(status)
+        return f"killed by signal {sig} ({signal.Signals(sig).name})"
+    return f"exit code {os.waitstatus_to_exitcode(status)}"
+
+
+class Children:
+    """The forked children by pid, reaped as they end; each one's end is noted in its log
+    (the launcher only sees that the pid is gone)."""
+
+    def __init__(self) -> None:
+        self.logs: dict[int, str] = {}
+
+    def add(self, pid: int, log: str) -> None:
+        self.logs[pid] = log
+
+    def reap(self, block: bool = False) -> None:
+        while self.logs:
+            try:
+                pid, status = os.waitpid(-1, 0 if block else os.WNOHANG)
+            except ChildProcessError:
+                self.logs.clear()
+                return
+            if pid == 0:
+                return
+            log = self.logs.pop(pid, None)
+            if log is not None and status != 0:
+                with open(log, "a") as fh:
+                    fh.write(f"[zygote] process {pid} ended: {exit_note(status)}\n")
+
+
 def serve() -> int:
-    from aec_node.node import main as controller_main  # the expensive imports, once
+    # the expensive imports, once (the controller kinds too: make_controller imports lazily)
+    import aec_node.aec
+    import aec_node.rnc  # noqa: F401
+    from aec_node.node import main as controller_main
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the launcher stops children by pid
-    children: set[int] = set()
+    children = Children()
+    signal.signal(signal.SIGCHLD, lambda *_: children.reap())
     for line in sys.stdin:
         if not line.strip():
             continue
         job = json.loads(line)
         pid = os.fork()
         if pid == 0:
+            signal.signal(signal.SIGCHLD, signal.SIG_DFL)
             run_child(job, controller_main)
-        children.add(pid)
+        children.add(pid, job["log"])
         sys.stdout.write(json.dumps({"name": job["name"], "pid": pid}) + "\n")
         sys.stdout.flush()
-    while children:
-        try:
-            pid, _ = os.wait()
-        except ChildProcessError:
-            break
-        children.discard(pid)
+    children.reap(block=True)
     return 0
 
 
