@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import tempfile
@@ -41,6 +42,10 @@ def run_layout(layout: str, record: bool, t_end: float, workdir: Path) -> dict:
     return json.loads(stats.read_text())
 
 
+def pss_text(mb: float) -> str:
+    return "-" if math.isnan(mb) else f"{mb:.1f}"  # composed: no controller processes
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -63,11 +68,12 @@ def main() -> int:
             print(f"{layout:<10} {label:<4} {s['startup_s']:>10.1f} {s['steps_per_s']:>8.1f} "
                   f"{TARGETS[layout]:>7.0f} {s['steps_per_s'] / TARGETS[layout]:>6.2f} "
                   f"{f'{low:.0f}-{high:.0f}':>10} {s['missed_deadlines']:>6} "
-                  f"{s['pss_mb_per_controller_process']:>11.1f} "
+                  f"{pss_text(s['pss_mb_per_controller_process']):>11} "
                   f"{(f'{100 * cost:.0f}%' if label == 'yes' else '-'):>8}")
         recorder = rec["pss_mb"].get("recorder")
         if recorder:
-            print(f"{'':<10} recorder PSS {recorder:.1f} MB, simulator PSS "
+            sim = "simulator + controllers" if layout == "composed" else "simulator"
+            print(f"{'':<10} recorder PSS {recorder:.1f} MB, {sim} PSS "
                   f"{rec['pss_mb'].get('simulator', float('nan')):.1f} MB")
     return 0
 

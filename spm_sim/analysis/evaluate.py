@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reuse", action="store_true",
                    help="skip runs whose MCAP file already exists (and is complete)")
     p.add_argument("--composed", action="store_true",
-                   help="all controllers as nodes of one process (launcher --composed)")
+                   help="simulator and controllers in one process (launcher --composed)")
     p.add_argument("--params", default=None,
                    help="controllers' parameters file (default: the launcher's, "
                         "config/controllers.yaml)")
@@ -404,7 +404,7 @@ def _recorded_span(ev: Evaluation) -> str:
 
 
 def _intro_lines(ev: Evaluation) -> list[str]:
-    mode = ("composed: all controllers as nodes of one process" if ev.composed
+    mode = ("composed: simulator and controllers as nodes of one process" if ev.composed
             else "one controller process per machine")
     horizon = f"{ev.t_end:g} s (overridden)" if ev.t_end is not None else "the scenarios' own"
     versions = sorted({r.summary.software_version for r in ev.records
