@@ -214,6 +214,49 @@ def test_a_killed_controller_is_detected_and_a_restarted_one_rejoins(tmp_path):
     assert processes_in_domain(domain) == []
 
 
+def forked_controllers(domain: int) -> list[int]:
+    """Children of the launcher's fork server (spm_sim.runtime.zygote) in this domain."""
+    pids = processes_in_domain(domain)
+    servers = {p for p in pids if b"zygote" in Path(f"/proc/{p}/cmdline").read_bytes()}
+    children = []
+    for p in pids:
+        try:
+            ppid = int(Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid in servers:
+            children.append(p)
+    return children
+
+
+def test_a_controller_that_dies_during_start_up_stops_the_run_at_once(tmp_path):
+    domain = free_domain_id()
+    logs = tmp_path / "logs"
+    run = subprocess.Popen(launcher(SCENARIO, "--no-record", "--t-end", "0.5", "--domain-id",
+                                    str(domain), "--log-dir", str(logs)),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        give_up = time.monotonic() + 120
+        victims: list[int] = []
+        while not victims and run.poll() is None and time.monotonic() < give_up:
+            victims = forked_controllers(domain)
+            time.sleep(0.05)
+        assert victims, "no controller process appeared"
+        os.kill(victims[0], signal.SIGKILL)  # the first one forked: long before step 0
+        stdout, stderr = run.communicate(timeout=120)
+    finally:
+        if run.poll() is None:
+            run.send_signal(signal.SIGINT)
+            run.communicate(timeout=180)
+    assert run.returncode == 4, stdout + stderr[-3000:]
+    assert "before the run started" in stderr
+    assert "outcome: handshake failed" in stdout
+    notes = [p.read_text() for p in logs.glob("controller_*.log")]
+    assert any(f"process {victims[0]} ended: killed by signal 9 (SIGKILL)" in text
+               for text in notes)
+    assert processes_in_domain(domain) == []
+
+
 def test_a_bad_parameters_file_is_a_clear_error_and_starts_nothing(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**:\n  ros__parameters:\n    aec:\n      c1: [oops\n")
