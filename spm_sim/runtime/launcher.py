@@ -453,12 +453,24 @@ def summarize(plan: RunPlan, code: int, progress: Progress, wall: float, startup
     return "\n".join(lines)
 
 
+def running_seconds(progress: Progress) -> float:
+    """Wall time of the run after the handshake: the simulator's own figure (simulated time
+    over its real-time factor) when the final status has it; otherwise as seen here, which
+    is late by however long the first status took to arrive."""
+    final = progress.final
+    if final is not None and final.real_time_factor > 0:
+        t = final.header.stamp.sec + final.header.stamp.nanosec * 1e-9
+        return t / final.real_time_factor
+    if progress.running_since is None:
+        return float("nan")
+    return (progress.done_at or time.monotonic()) - progress.running_since
+
+
 def write_stats(plan: RunPlan, code: int, progress: Progress, procs: ProcessSet,
                 startup: float, wall: float) -> None:
     final = progress.final or progress.last
     steps = final.step if final is not None else 0
-    running = ((progress.done_at or time.monotonic()) - progress.running_since
-               if progress.running_since else float("nan"))
+    running = running_seconds(progress)
     controllers = [v for k, v in procs.memory_mb.items() if k.startswith("controller")]
     stats = {
         "scenario": plan.scenario.name, "kind": plan.kind_label, "composed": plan.composed,
