@@ -224,7 +224,8 @@ def main_system(args: list[str] | None = None) -> int:
     nodes of one process without a transport; the numbers are those of separate processes.
     Takes the simulator's parameters and the controllers' (machines, kind, ...) together;
     the exit code is the simulator's."""
-    from spm_sim.node import CONFIG_ERRORS, EXIT_CONFIG, SimulatorNode, run_to_end
+    from spm_sim.node import CONFIG_ERRORS, SimulatorNode, run_to_end
+    from spm_sim.runtime.exit_codes import EXIT_CONFIG
     from spm_sim.runtime.spin import install_sigterm_as_shutdown
 
     rclpy.init(args=args)

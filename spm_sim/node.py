@@ -37,6 +37,13 @@ from spm_sim.runtime.convert import (
     sim_time,
     snapshot_message,
 )
+from spm_sim.runtime.exit_codes import (
+    EXIT_CONFIG,
+    EXIT_DIVERGED,
+    EXIT_HANDSHAKE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+)
 from spm_sim.runtime.qos import (
     CLOCK_QOS,
     COMMAND_QOS,
@@ -51,7 +58,6 @@ from spm_sim.simulator import SimulationDiverged, Simulator
 
 MODES = ("lockstep", "realtime")
 MISSING = ("hold", "zero")
-EXIT_OK, EXIT_CONFIG, EXIT_DIVERGED, EXIT_HANDSHAKE, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
 
 
 @dataclass

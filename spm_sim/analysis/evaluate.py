@@ -49,6 +49,13 @@ from spm_sim.analysis.report import (
     write_outputs,
 )
 from spm_sim.runtime.dds import free_domain_id
+from spm_sim.runtime.exit_codes import (
+    EXIT_CONFIG,
+    EXIT_DIVERGED,
+    EXIT_HANDSHAKE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+)
 
 LOG = logging.getLogger("spm_aec.evaluate")
 
@@ -56,10 +63,9 @@ SCENARIOS = ("s1_line_outage", "s2_fault_bus1", "s3_multiple_faults")
 KINDS = ("aec", "rnc", "none")
 REPORT_NAME = "evaluation.md"
 FIGURE_DIR = "evaluation"
-# Simulator exit codes (spm_sim/node.py); the launcher returns the simulator's code.
-EXIT_COMPLETED, EXIT_DIVERGED = 0, 3
-LAUNCH_OUTCOMES = {0: "completed", 2: "configuration error", 3: "diverged",
-                   4: "handshake failed", 130: "interrupted"}
+LAUNCH_OUTCOMES = {EXIT_OK: "completed", EXIT_CONFIG: "configuration error",
+                   EXIT_DIVERGED: "diverged", EXIT_HANDSHAKE: "handshake failed",
+                   EXIT_INTERRUPTED: "interrupted"}
 STOP_GRACE_S = 60.0  # the launcher itself gives its 54 children 20 s per group
 
 
@@ -320,7 +326,7 @@ def read_results(records: Sequence[RunRecord], settings: IndexSettings) -> dict[
     """Read every run that left a usable recording; a run without one is a failed run."""
     groups: dict[str, list[Run]] = {}
     for record in records:
-        if record.exit_code not in (None, EXIT_COMPLETED, EXIT_DIVERGED) and not record.error:
+        if record.exit_code not in (None, EXIT_OK, EXIT_DIVERGED) and not record.error:
             record.error = LAUNCH_OUTCOMES.get(record.exit_code, f"exit code {record.exit_code}")
         if record.error:
             continue

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from spm_sim.paths import config_dir
 from spm_sim.runtime.dds import free_domain_id, ros_environment
+from spm_sim.runtime.exit_codes import EXIT_DIVERGED, EXIT_HANDSHAKE, EXIT_INTERRUPTED, EXIT_OK
 from spm_sim.runtime.shm import remove_stale_fastdds_segments
 from spm_sim.runtime.spin import StopRequest
 
@@ -171,7 +172,7 @@ def controller_args(plan: RunPlan, j: int) -> list[str]:
 
 
 def composed_args(plan: RunPlan) -> list[str]:
-    """The controllers' ROS arguments of the composed process (simulator_args follow)."""
+    """The controllers' ROS arguments of the composed process (simulator_params follow)."""
     from aec_node.node import LEAN_FLAG
 
     kinds = sorted(set(plan.kinds))
@@ -188,7 +189,11 @@ def composed_args(plan: RunPlan) -> list[str]:
 
 
 def simulator_args(plan: RunPlan) -> list[str]:
-    args = ["--ros-args", *ros_param("scenario", str(plan.scenario.source))]
+    return ["--ros-args", *simulator_params(plan)]
+
+
+def simulator_params(plan: RunPlan) -> list[str]:
+    args = ros_param("scenario", str(plan.scenario.source))
     args += ros_param("wait_for_recorder", plan.output is not None)
     # the launcher's status node, and the recorder when there is one
     args += ros_param("status_subscribers", 2 if plan.output is not None else 1)
@@ -374,16 +379,11 @@ class StatusWatcher:
         rclpy.init(args=["--ros-args", "--disable-stdout-logs"],
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node("launcher")
-        self.taken = 0
-        self.node.create_subscription(SimulatorStatus, topics.STATUS, self._on_status,
+        self.node.create_subscription(SimulatorStatus, topics.STATUS, progress.update,
                                       STATUS_QOS)
         self._progress = progress
         self.executor = rclpy.executors.SingleThreadedExecutor()
         self.executor.add_node(self.node)
-
-    def _on_status(self, msg) -> None:
-        self.taken += 1
-        self._progress.update(msg)
 
     def take_all(self, timeout: float) -> None:
         """Wait up to timeout for a status message, then take whatever else is waiting.
@@ -391,17 +391,14 @@ class StatusWatcher:
         CPU, which at one status per step was a third of a core.)"""
         self.executor.spin_once(timeout_sec=timeout)
         for _ in range(100):
-            before = self.taken
+            before = self._progress.last  # each status is a new message object
             self.executor.spin_once(timeout_sec=0.0)
-            if self.taken == before:
+            if self._progress.last is before:
                 return
 
     def close(self) -> None:
         self.node.destroy_node()
         self._rclpy.try_shutdown()
-
-
-EXIT_HANDSHAKE_FAILED = 4  # as the simulator's
 
 
 def watch(procs: ProcessSet, watcher: StatusWatcher, progress: Progress,
@@ -422,7 +419,7 @@ def watch(procs: ProcessSet, watcher: StatusWatcher, progress: Progress,
                     if progress.running_since is None:  # the handshake can never complete
                         LOG.error("%s exited (code %s) before the run started; stopping "
                                   "(see %s)", name, proc.returncode, log)
-                        return EXIT_HANDSHAKE_FAILED
+                        return EXIT_HANDSHAKE
                     LOG.warning("%s exited (code %s) during the run (see %s)", name,
                                 proc.returncode, log)
         deadline = time.monotonic() + 1.0  # the last status messages
@@ -438,7 +435,8 @@ def summarize(plan: RunPlan, code: int, progress: Progress, wall: float, startup
     lines = [f"scenario {plan.scenario.name}, controllers {plan.kind_label} "
              f"({'composed' if plan.composed else f'{len(plan.kinds)} processes'}), "
              f"ROS_DOMAIN_ID {plan.domain_id}"]
-    outcome = {0: "completed", 3: "DIVERGED", 4: "handshake failed", 130: "interrupted"}
+    outcome = {EXIT_OK: "completed", EXIT_DIVERGED: "DIVERGED", EXIT_HANDSHAKE: "handshake failed",
+               EXIT_INTERRUPTED: "interrupted"}
     lines.append(f"outcome: {outcome.get(code, f'simulator exit code {code}')}")
     if final is not None:
         t = final.header.stamp.sec + final.header.stamp.nanosec * 1e-9
@@ -500,7 +498,7 @@ def start_controllers(procs: ProcessSet, plan: RunPlan, stop: StopRequest) -> No
 def simulator_command(plan: RunPlan) -> list[str]:
     """The simulator; in composed mode with every controller as a node of its process."""
     if plan.composed:
-        return executable("composed") + composed_args(plan) + simulator_args(plan)[1:]
+        return executable("composed") + composed_args(plan) + simulator_params(plan)
     return executable("simulator") + simulator_args(plan)
 
 
@@ -536,7 +534,7 @@ def launch(plan: RunPlan) -> int:
         remove_stale_fastdds_segments()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    code = 130 if code is None else code
+    code = EXIT_INTERRUPTED if code is None else code
     wall = time.monotonic() - t_start
     startup = (progress.running_since or time.monotonic()) - t_start
     print(summarize(plan, code, progress, wall, startup), flush=True)
