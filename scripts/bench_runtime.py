@@ -15,8 +15,8 @@ configuration the medians of:
 
 ``--previous DIR`` adds the previous design side by side: DIR is a source tree of an earlier
 version (``git archive <commit> | tar -x -C DIR``), run with this venv (PYTHONPATH=DIR).
-``--realtime`` adds the realtime check: 54 processes paced to the wall clock over 10 s of S2,
-with missed deadlines, overruns and the real-time factor.
+``--realtime`` adds the realtime checks: 54 processes, and the composed process, paced to the
+wall clock over 10 s of S2, with missed deadlines, overruns and the real-time factor.
 
     .venv/bin/python scripts/bench_runtime.py [--t-end 5] [--repeat 3] [--configs ...]
         [--previous DIR] [--realtime]
@@ -56,9 +56,11 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {
     "previous-composed": (["--no-record", "--composed"], True),
     "composed": (["--no-record", "--composed"], False),
     "composed+rec": (["--composed"], False),
+    "composed-dds": (["--no-record", "--composed", "--composed-transport", "dds"], False),
+    "composed-dds+rec": (["--composed", "--composed-transport", "dds"], False),
 }
 DEFAULT_CONFIGS = ("previous,previous+rec,new,new+rec,new+recorder-process,reliable-qos,"
-                   "message-objects,executor-loops,previous-composed,composed,composed+rec")
+                   "message-objects,executor-loops,previous-composed,composed,composed+rec,composed-dds")
 TARGETS = {"processes": 100.0, "composed": 300.0}  # steps/s, the runtime issue's targets
 
 
@@ -198,7 +200,7 @@ def run_config(config: str, args: argparse.Namespace, workdir: Path, rep: int,
     tag = f"{config}_{rep}"
     stats_path, log_dir = workdir / f"{tag}.json", workdir / f"{tag}.logs"
     domain = free_domain_id()
-    t_end = args.realtime_t_end if config == "realtime" else args.t_end
+    t_end = args.realtime_t_end if config.startswith("realtime") else args.t_end
     cmd = [sys.executable, "-m", "spm_runtime.launcher", "s2_fault_bus1", "--controller", "aec",
            "--t-end", str(t_end), "--stats-json", str(stats_path), "--log-dir", str(log_dir),
            "--domain-id", str(domain), *options]
@@ -331,8 +333,12 @@ def recording_costs(results: dict[str, list[RunResult]]) -> list[str]:
     return out
 
 
-def realtime_report(runs: list[RunResult]) -> str:
-    lines = ["realtime mode, 54 processes, recording in the simulator:"]
+REALTIME_RUNS = {"realtime": ("54 processes", ["--mode", "realtime"]),
+                 "realtime-composed": ("composed", ["--mode", "realtime", "--composed"])}
+
+
+def realtime_report(label: str, runs: list[RunResult]) -> str:
+    lines = [f"realtime mode, {label}, recording in the simulator:"]
     for r in runs:
         s = r.stats
         lines.append(f"  {s['steps']} steps, missed deadlines {s['missed_deadlines']}, "
@@ -351,7 +357,8 @@ def main() -> int:
     parser.add_argument("--previous", type=Path, default=None,
                         help="source tree of the previous design (configurations previous*)")
     parser.add_argument("--realtime", action="store_true",
-                        help="also the realtime check (54 processes, --realtime-t-end s)")
+                        help="also the realtime checks (54 processes, and composed; "
+                             "--realtime-t-end s each)")
     parser.add_argument("--realtime-t-end", type=float, default=10.0)
     parser.add_argument("--json", type=Path, default=None, help="write every run's figures")
     args = parser.parse_args()
@@ -363,7 +370,7 @@ def main() -> int:
         configs = [c for c in configs if not CONFIGS[c][1]]
         print("(no --previous DIR: the previous design's configurations are left out)")
     results: dict[str, list[RunResult]] = {c: [] for c in configs}
-    realtime: list[RunResult] = []
+    realtime: dict[str, list[RunResult]] = {name: [] for name in REALTIME_RUNS}
     with tempfile.TemporaryDirectory(prefix="bench_runtime_") as tmp:
         workdir = Path(tmp)
         shm_profile(workdir)
@@ -372,18 +379,19 @@ def main() -> int:
             for config in order:
                 results[config].append(run_config(config, args, workdir, rep))
         if args.realtime:
-            realtime.append(run_config("realtime", args, workdir, 0,
-                                       ["--mode", "realtime"]))
+            for name, (_, options) in REALTIME_RUNS.items():
+                realtime[name].append(run_config(name, args, workdir, 0, options))
     print()
     print(report(results, args))
-    if realtime:
-        print(realtime_report(realtime))
+    for name, runs in realtime.items():
+        if runs:
+            print(realtime_report(REALTIME_RUNS[name][0], runs))
     if args.json:
         args.json.write_text(json.dumps(
             {c: [{"stats": r.stats, "cpu_us_per_step": r.cpu_us_per_step,
                   "threads_us_per_step": r.threads_us_per_step,
                   "controllers": r.controllers} for r in runs]
-             for c, runs in {**results, "realtime": realtime}.items()}, indent=1))
+             for c, runs in {**results, **realtime}.items()}, indent=1))
     return 0
 
 

@@ -36,6 +36,7 @@ from spm_runtime.qos import (
     lockstep_profiles,
     profile,
 )
+from spm_runtime.routes import Route
 from spm_runtime.spin import TakeLoop, install_sigterm_as_shutdown, spin_until_shutdown
 from spm_runtime.wire import (
     WIRES,
@@ -97,11 +98,13 @@ class ControllerNode(Node):
         self.estimator_state = 0  # ControllerStatus.ESTIMATOR_*
         self.last_status_step: int | None = None
         machine = self.machine
+        self.wire = wire
         raw = wire == "bytes"
-        self.command_pub = self.create_publisher(
-            ExcitationCommand, machine.command_topic, command_qos)
-        self.status_pub = self.create_publisher(
-            ControllerStatus, machine.controller_status_topic, STATUS_QOS)
+        # routes: in a composed process, straight to the simulator's node (spm_runtime.routes)
+        self.command_route = Route(self.create_publisher(
+            ExcitationCommand, machine.command_topic, command_qos))
+        self.status_route = Route(self.create_publisher(
+            ControllerStatus, machine.controller_status_topic, STATUS_QOS))
         self.decoder = MeasurementDecoder()
         self.encoder = CommandEncoder(machine, self.kind, self.get_fully_qualified_name(),
                                       self.signer)
@@ -166,7 +169,7 @@ class ControllerNode(Node):
             return
         u, status = self.controller.update(m)  # a repeated step: the cached answer
         sec, nanosec = stamp_parts(m.t)
-        self.command_pub.publish(self.encoder.encode(
+        self.command_route.publish(self.encoder.encode(
             sec=sec, nanosec=nanosec, step=m.step, u=u, status=status,
             rejected_inputs=self.controller.rejected_inputs))
         self._maybe_status(m)
@@ -177,7 +180,7 @@ class ControllerNode(Node):
         if not self._is_mine(m, run_id):
             return
         u, status = self.controller.update(m)
-        self.command_pub.publish(command_message(
+        self.command_route.publish(command_message(
             self.signer, self.machine, msg.header.stamp, msg.step, u, status, self.kind,
             self.get_fully_qualified_name(), self.controller.rejected_inputs))
         self._maybe_status(m)
@@ -257,7 +260,7 @@ class ControllerNode(Node):
         status.e_q_prime_std = float(est.get("e_q_prime_std", math.nan))
         status.estimator_outliers = int(est.get("outliers", 0))
         status.estimator_resets = int(est.get("resets", 0))
-        self.status_pub.publish(status)
+        self.status_route.publish(status)
 
 
 LEAN_FLAG = "--lean"  # before --ros-args; the launcher passes one of these two

@@ -57,6 +57,7 @@ from spm_runtime.links import check_scenario_links
 from spm_runtime.processes import ChildDeaths, ProcessSet, exit_status, pss_mb
 from spm_runtime.qos import STATUS_QOS
 from spm_runtime.recorder import recording_problem
+from spm_runtime.routes import TRANSPORT_PARAMETER, TRANSPORTS
 from spm_runtime.shm import remove_stale_fastdds_segments
 from spm_runtime.spin import LOOPS, StopRequest, TakeLoop
 from spm_runtime.wire import WIRES
@@ -138,6 +139,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "executor with them")
     levers.add_argument("--simulator-loop", choices=LOOPS, default="waitset",
                         help="how the simulator (and, composed, the controllers) are spun")
+    levers.add_argument("--composed-transport", choices=TRANSPORTS, default="direct",
+                        help="composed: lockstep messages straight between the nodes of the "
+                             "process (direct, default; through DDS where a topic has an "
+                             "observer outside it), or all through Fast DDS (dds)")
     levers.add_argument("--drop-fraction", type=float, default=0.0, metavar="F",
                         help="testing: drop a seeded fraction F of the simulator's measurement "
                              "sends and command receipts (the lockstep re-sends them)")
@@ -175,6 +180,7 @@ class RunPlan:
     key_file: Path | None = None  # the run's key file (given, or made when the run starts)
     machine_keys: Path | None = None  # directory of the controllers' machine key files
     respawn: bool = False  # restart controllers that die during the run
+    composed_transport: str = "direct"  # spm_runtime.routes.TRANSPORTS
 
     @property
     def kind_label(self) -> str:
@@ -265,7 +271,8 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
                    args.dds_profile, args.wire, args.lockstep_qos == "reliable",
                    args.controller_loop == "lean", args.simulator_loop, args.drop_fraction,
                    deployment, deployment.simulator if deployment else "", links_json,
-                   key_file=args.key_file, respawn=args.respawn)
+                   key_file=args.key_file, respawn=args.respawn,
+                   composed_transport=args.composed_transport)
 
 
 def find_this_prefix() -> None:
@@ -340,6 +347,7 @@ def composed_args(plan: RunPlan) -> list[str]:
     args += ros_param("kind", kinds[0]) + ros_param("n_machines", len(plan.kinds))
     args += ros_param("dt_control", float(plan.scenario.dt_control))
     args += ros_param("use_sim_time", not plan.lean_controllers)
+    args += ros_param(TRANSPORT_PARAMETER, plan.composed_transport)
     return args + ros_param(KEY_FILE_PARAMETER, str(plan.key_file))
 
 

@@ -70,6 +70,7 @@ from spm_runtime.qos import (
     lockstep_profiles,
     profile,
 )
+from spm_runtime.routes import Route
 from spm_runtime.spin import LOOPS, install_sigterm_as_shutdown, make_loop
 from spm_runtime.status_listener import StatusListener
 from spm_runtime.wire import (
@@ -92,6 +93,7 @@ from spm_sim.sensors import MeasurementModel, describe
 from spm_sim.simulator import SimulationDiverged, Simulator
 
 MODES = ("lockstep", "realtime")
+TAKE_PASS_S = 1e-4  # realtime: the shortest wait of a step, to take what is waiting
 MISSING = ("hold", "zero")
 
 
@@ -207,9 +209,10 @@ class SimulatorNode(Node):
                                                   SNAPSHOT_QOS)
         self.events_pub = self.create_publisher(ScenarioEvent, interface.EVENTS, EVENTS_QOS)
         self.status_pub = self.create_publisher(SimulatorStatus, interface.STATUS, STATUS_QOS)
-        self.measurement_pubs = [
+        # routes: in a composed process, straight to the machine's controller node
+        self.measurement_routes = [Route(
             self.create_publisher(MachineMeasurement, machine.measurement_topic,
-                                  measurement_qos) for machine in self.machines]
+                                  measurement_qos)) for machine in self.machines]
         self.operating_point_sent = np.zeros(self.m, dtype=bool)
         self.operating_point_pubs = [
             self.create_publisher(MachineMeasurement, machine.operating_point_topic,
@@ -306,7 +309,7 @@ class SimulatorNode(Node):
 
     def send(self, j: int, sample: bytes | MachineMeasurement) -> None:
         self.links.pass_message("measurement", j, self.sim.step_index,
-                                lambda: self.measurement_pubs[j].publish(sample))
+                                lambda: self.measurement_routes[j].publish(sample))
 
     def publish_operating_points(self, delivered: np.ndarray) -> None:
         """Each machine's first delivered sample (step 0 unless the sensors dropped it: the
@@ -385,8 +388,8 @@ class SimulatorNode(Node):
         self.publish_recorded(self.status_pub, interface.STATUS, status)
 
     def host(self, nodes: list[Node]) -> None:
-        """Spin these nodes of the same process in the simulator's loop (composed mode: Fast
-        DDS then hands their messages over in-process, without a transport)."""
+        """Spin these nodes of the same process in the simulator's loop (composed mode: what
+        reaches them through DDS; the lockstep's own messages take spm_runtime.routes)."""
         for node in nodes:
             self.loop.add_node(node)
 
@@ -454,8 +457,9 @@ class SimulatorNode(Node):
             self.spin_until(min(deadline, now + every), answered)
             if not answered() and time.monotonic() < deadline:
                 self.resend_unanswered(awaited_only=True)
-        if self.mode == "realtime":
-            self.spin_until(period_end)  # paced: the next sample is due at the period's end
+        if self.mode == "realtime":  # paced: the next sample is due at the period's end; a
+            # step that overran still takes what came in (late answers, held messages now due)
+            self.spin_until(max(period_end, time.monotonic() + TAKE_PASS_S))
 
     def step_once(self) -> list[int]:
         """Sample k: publish, collect, log; returns the machines (0-based) that missed."""
@@ -522,7 +526,7 @@ class SimulatorNode(Node):
         deadline = time.monotonic() + budget_s
         pubs = [self.snapshot_pub, self.status_pub, self.events_pub]
         if self.lockstep_reliable:
-            pubs += self.measurement_pubs
+            pubs += [route.publisher for route in self.measurement_routes]
         for pub in pubs:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not pub.wait_for_all_acked(Duration(seconds=remaining)):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 
 import rclpy
 from rclpy.node import Node
@@ -27,14 +28,17 @@ class StatusListener:
         self.loop = TakeLoop(sigint=False)
         for machine in machines:
             topic = machine.controller_status_topic
-            sub = node.create_subscription(
-                ControllerStatus, topic,
-                lambda data, t=topic: self.queue.append((t, data, time.time_ns())),
-                STATUS_QOS, raw=True)
+            sub = node.create_subscription(ControllerStatus, topic, self.receiver(topic),
+                                           STATUS_QOS, raw=True)
             self.loop.add(sub, sub.callback)
         self.stopping = False
         self.thread = threading.Thread(target=self._run, name="status_listener", daemon=True)
         self.thread.start()
+
+    def receiver(self, topic: str) -> Callable[[bytes], None]:
+        """What takes topic's status bytes (its subscription's callback; a composed
+        controller's status route calls it directly)."""
+        return lambda data: self.queue.append((topic, data, time.time_ns()))
 
     def _run(self) -> None:
         while not self.stopping and rclpy.ok():

@@ -470,6 +470,15 @@ def test_in_process_recording_writes_what_the_recorder_process_writes(tmp_path):
         counts = {c.topic: c.msgcount for c in bag.connections}
     assert counts[MachineId(9).measurement_topic] == 301
     assert counts[MachineId(9).command_topic] >= 301
+    # composed, the lockstep's messages take direct routes between the nodes (spm_runtime
+    # .routes) unless a topic has an observer outside the process: the recorder process is
+    # one on every topic, and it received every measurement and command through DDS
+    with AnyReader([files["process"]]) as bag:
+        observed = {c.topic: c.msgcount for c in bag.connections}
+    for j in (1, 9, N_MACHINES):
+        assert observed[MachineId(j).measurement_topic] >= 301
+        assert observed[MachineId(j).command_topic] >= 301
+        assert observed[MachineId(j).controller_status_topic] >= 30
 
 
 def test_lost_samples_are_re_sent_and_the_run_stays_exact(tmp_path):
