@@ -25,30 +25,26 @@ from spm_runtime.spin import install_sigterm_as_shutdown
 def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     install_sigterm_as_shutdown()
-    nodes: list[Node] = []
+    nodes: list[Node] = []  # every node built so far, destroyed on a bad configuration
     try:
-        nodes = composed_controllers(args)
+        controllers = composed_controllers(args)
+        nodes += controllers
         simulator = SimulatorNode()
+        nodes.append(simulator)
+        direct = transport(simulator) == "direct"
     except (*CONFIG_ERRORS, TypeError) as exc:
         rclpy.logging.get_logger("composed").error(f"bad configuration: {exc}")
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
         return EXIT_CONFIG
-    simulator.host(nodes)
-    try:
-        if transport(simulator) == "direct":
-            connect_routes(simulator, nodes)
-    except ValueError as exc:
-        rclpy.logging.get_logger("composed").error(f"bad configuration: {exc}")
-        for node in [*nodes, simulator]:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        return EXIT_CONFIG
+    simulator.host(controllers)
+    if direct:
+        connect_routes(simulator, controllers)
     try:
         return run_to_end(simulator)
     finally:
-        for node in [*nodes, simulator]:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
 
