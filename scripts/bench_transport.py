@@ -12,7 +12,8 @@ before the next round (the simulator's lockstep with its N controllers, and noth
   Fast DDS add.
 
 Printed per transport: rounds/s, the driver's CPU per message sent and received, the peers'
-CPU per answer (from /proc, the whole process: every thread), over the measured rounds only.
+CPU per answer (from /proc schedstat, the whole process: every thread), over the measured
+rounds only.
 The difference is the middleware's share of the runtime's CPU account (docs/design.md,
 "Performance").
 
@@ -29,14 +30,20 @@ import sys
 import time
 from pathlib import Path
 
-TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 PAYLOAD = bytes(200)
 TOPIC = "/bench_transport/{}_{}"  # direction, peer
 
 
 def cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) * TICK_S
+    """CPU time of a process, every thread, s: /proc/PID/task/*/schedstat (ns, exact; a
+    peer's share of a short run is below the clock tick that /proc/PID/stat counts in)."""
+    total = 0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            total += int((task / "schedstat").read_text().split()[0])
+        except (OSError, IndexError, ValueError):
+            continue  # a thread that ended meanwhile
+    return total * 1e-9
 
 
 # ----------------------------------------------------------------------------- plain UDP
@@ -51,8 +58,9 @@ def udp_round_trips(peers: int, rounds: int) -> dict[str, float]:
     back = driver.getsockname()
     for s in sockets:
         pid = os.fork()
-        if pid == 0:  # the peer: answer every message
-            for _ in range(rounds + 1):
+        if pid == 0:  # the peer: answer every message (a warm-up round, the measured
+            # ones, and a last one after the measurement: alive when its CPU is read)
+            for _ in range(rounds + 2):
                 s.recv(512)
                 s.sendto(PAYLOAD, back)
             os._exit(0)
@@ -65,8 +73,13 @@ def udp_round_trips(peers: int, rounds: int) -> dict[str, float]:
         for _ in addresses:
             driver.recv(512)
 
+    def finish() -> None:
+        one_round()
+        for pid in pids:
+            os.waitpid(pid, 0)
+
     one_round()  # every peer started
-    return measure(one_round, rounds, pids, lambda: [os.waitpid(p, 0) for p in pids])
+    return measure(one_round, rounds, pids, finish)
 
 
 # ----------------------------------------------------------------------------- rclpy
@@ -173,7 +186,7 @@ def main() -> int:
         env = ros_environment(free_domain_id(), many_participants=True)
         os.execvpe(sys.executable, [sys.executable, *sys.argv], {**os.environ, **env})
     print(f"lockstep rounds: 1 driver, {args.peers} peer processes, {args.rounds} rounds, "
-          f"~200-byte messages each way; CPU from /proc (utime + stime, every thread)")
+          f"~200-byte messages each way; CPU from /proc schedstat (every thread)")
     print(f"{'transport':<10} {'rounds/s':>9} {'driver µs/peer':>14} {'peer µs/answer':>15} "
           f"{'total ms/round':>15}")
     for name, run in (("udp", udp_round_trips), ("rclpy", rclpy_round_trips)):
