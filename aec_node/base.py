@@ -212,6 +212,12 @@ class LocalController:
         """Subclass hook: derived equilibrium quantities, initial state."""
 
     # --- one sample ----------------------------------------------------------------------
+    def is_stale(self, step: int) -> bool:
+        """Whether sample ``step`` is older than the last one answered: a copy that arrived
+        after a newer sample (a re-send overtaken by the next step, or on another path).
+        update() would take it as a new sample and advance the controller's state again."""
+        return self._last_step is not None and step < self._last_step
+
     def update(self, m: LocalMeasurement) -> tuple[float, int]:
         """(u, status) answering sample m.step; a repeated step returns the cached answer."""
         if self._cache is not None and self._cache[0] == m.step:

@@ -95,6 +95,7 @@ class ControllerNode(Node):
         self.kind = settings.kind
         self.wrong_index = 0
         self.other_run = 0  # samples ignored as another run's
+        self.stale = 0  # samples ignored as older than the last one answered
         self.estimator_state = 0  # ControllerStatus.ESTIMATOR_*
         self.last_status_step: int | None = None
         machine = self.machine
@@ -224,6 +225,12 @@ class ControllerNode(Node):
                 f"{self.other_run} so far)", throttle_duration_sec=5.0)
             return False
         if m.machine_index == self.machine:
+            if self.controller.is_stale(m.step):  # answered as new, it would move the state
+                self.stale += 1
+                self.get_logger().info(
+                    f"ignored a late copy of step {m.step}'s sample ({self.stale} so far)",
+                    throttle_duration_sec=5.0)
+                return False
             return self._join(m)
         self.wrong_index += 1
         self.get_logger().warning(

@@ -295,6 +295,16 @@ def test_repeated_step_is_answered_from_cache(kind):
 
 
 @pytest.mark.parametrize("kind", ["aec", "rnc", "none"])
+def test_a_sample_older_than_the_last_answered_is_stale(kind):
+    ctrl = started(kind)
+    ctrl.update(measurement(1, e_q=1.15, omega=0.2))
+    ctrl.update(measurement(2, e_q=1.16, omega=0.1))
+    assert ctrl.is_stale(1) and ctrl.is_stale(0)
+    assert not ctrl.is_stale(2) and not ctrl.is_stale(3)  # a repeat, the next one
+    assert not make_controller(kind, PARAMS, {}, DT).is_stale(0)  # nothing answered yet
+
+
+@pytest.mark.parametrize("kind", ["aec", "rnc", "none"])
 def test_determinism(kind):
     rng = np.random.default_rng(7)
     seq = [measurement(k, e_q=1.1 + 0.05 * rng.standard_normal(), omega=rng.standard_normal(),
