@@ -38,6 +38,7 @@ from spm_runtime.qos import (
 )
 from spm_runtime.routes import Route
 from spm_runtime.spin import TakeLoop, install_sigterm_as_shutdown, spin_until_shutdown
+from spm_runtime.throttle import Throttle
 from spm_runtime.wire import (
     WIRES,
     CommandEncoder,
@@ -54,6 +55,7 @@ from spm_sim.scenario import Scenario, load_scenario
 MACHINE_PREFIX = "machine."  # the machine's own nominal parameters, system base
 JOIN_WAIT_SAMPLES = 50  # a late joiner waits this many samples for the run's operating point
 DEFAULT_SCENARIO = "s2_fault_bus1"
+SAID_EVERY_S = 5.0  # the shortest interval between two lines of one per-sample warning
 
 
 @functools.cache
@@ -96,6 +98,10 @@ class ControllerNode(Node):
         self.wrong_index = 0
         self.other_run = 0  # samples ignored as another run's
         self.stale = 0  # samples ignored as older than the last one answered
+        # per-sample warnings, at most one line per 5 s each (spm_runtime.throttle)
+        logger = self.get_logger()
+        self.said_malformed, self.said_other_run, self.said_stale, self.said_wrong_index = (
+            Throttle(logger, SAID_EVERY_S) for _ in range(4))
         self.estimator_state = 0  # ControllerStatus.ESTIMATOR_*
         self.last_status_step: int | None = None
         machine = self.machine
@@ -163,8 +169,7 @@ class ControllerNode(Node):
         try:
             m, run_id = self.decoder.decode(data)
         except (ValueError, KeyError, struct.error) as exc:
-            self.get_logger().warning(f"ignored a malformed measurement ({exc})",
-                                      throttle_duration_sec=5.0)
+            self.said_malformed.warning(f"ignored a malformed measurement ({exc})")
             return
         if not self._is_mine(m, run_id):
             return
@@ -220,22 +225,21 @@ class ControllerNode(Node):
     def _is_mine(self, m: LocalMeasurement, run_id: bytes) -> bool:
         if run_id != self.keys.run_id:
             self.other_run += 1
-            self.get_logger().warning(
+            self.said_other_run.warning(
                 f"ignored a measurement of another run (run id {run_id.hex()[:8]}.., "
-                f"{self.other_run} so far)", throttle_duration_sec=5.0)
+                f"{self.other_run} so far)")
             return False
         if m.machine_index == self.machine:
             if self.controller.is_stale(m.step):  # answered as new, it would move the state
                 self.stale += 1
-                self.get_logger().info(
-                    f"ignored a late copy of step {m.step}'s sample ({self.stale} so far)",
-                    throttle_duration_sec=5.0)
+                self.said_stale.info(
+                    f"ignored a late copy of step {m.step}'s sample ({self.stale} so far)")
                 return False
             return self._join(m)
         self.wrong_index += 1
-        self.get_logger().warning(
+        self.said_wrong_index.warning(
             f"ignored a measurement for machine {m.machine_index} on machine "
-            f"{self.machine}'s topic ({self.wrong_index} so far)", throttle_duration_sec=5.0)
+            f"{self.machine}'s topic ({self.wrong_index} so far)")
         return False
 
     def _maybe_status(self, m: LocalMeasurement) -> None:

@@ -73,6 +73,7 @@ from spm_runtime.qos import (
 from spm_runtime.routes import Route
 from spm_runtime.spin import LOOPS, install_sigterm_as_shutdown, make_loop
 from spm_runtime.status_listener import StatusListener
+from spm_runtime.throttle import Throttle
 from spm_runtime.wire import (
     WIRES,
     CommandDecoder,
@@ -168,6 +169,9 @@ class SimulatorNode(Node):
         self.wall_start = time.monotonic()
         self.step_wall_ms = 0.0
         self.recording = self._open_recording(scenario)
+        # per-command and per-step warnings, at most one line per 2 s each
+        self.said_refused = Throttle(self.get_logger(), 2.0)
+        self.said_missed = Throttle(self.get_logger(), 2.0)
         self.loop = make_loop(loop_kind)
         self._create_interfaces()
         self.get_logger().info(
@@ -281,7 +285,7 @@ class SimulatorNode(Node):
 
     def refuse(self, machine: MachineId, why: str) -> None:
         self.board.rejected_now.append(machine)
-        self.get_logger().warning(why, throttle_duration_sec=2.0)
+        self.said_refused.warning(why)
 
     # --- publishing ------------------------------------------------------------------------
     def publish_sample(self) -> None:
@@ -476,9 +480,9 @@ class SimulatorNode(Node):
         for machine in wire_indices(rejoined):
             self.get_logger().info(f"machine {machine}: controller answered again (rejoined)")
         if missed and self.expect_commands:
-            self.get_logger().warning(
+            self.said_missed.warning(
                 f"step {self.sim.step_index}: {len(missed)} command(s) missed the deadline "
-                f"({wire_indices(missed[:10])})", throttle_duration_sec=2.0)
+                f"({wire_indices(missed[:10])})")
         self.publish_snapshot()
         self.publish_reports()
         if self.status_listener is not None:
