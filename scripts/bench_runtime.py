@@ -54,6 +54,7 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {
                         "--simulator-loop", "executor"], False),
     "shm": (["--no-record", "--dds-profile", "{shm_profile}"], False),
     "previous-composed": (["--no-record", "--composed"], True),
+    "previous-composed+rec": (["--composed"], True),
     "composed": (["--no-record", "--composed"], False),
     "composed+rec": (["--composed"], False),
     "composed-dds": (["--no-record", "--composed", "--composed-transport", "dds"], False),
@@ -324,7 +325,8 @@ def recording_costs(results: dict[str, list[RunResult]]) -> list[str]:
     """Cost of recording: steps/s and CPU per step against the same design without it."""
     out = []
     for base, rec in (("new", "new+rec"), ("new", "new+recorder-process"),
-                      ("previous", "previous+rec"), ("composed", "composed+rec")):
+                      ("previous", "previous+rec"), ("composed", "composed+rec"),
+                      ("previous-composed", "previous-composed+rec")):
         if base in results and rec in results:
             steps = paired(results[rec], results[base], lambda r: r.stats["steps_per_s"])
             cpu = paired(results[rec], results[base], lambda r: r.cpu_us_per_step["total"])

@@ -30,7 +30,9 @@ import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from mcap.writer import CompressionType, Writer
+import foxglove
+from foxglove import Channel, Context, Schema
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from spm_sim.paths import software_version
 
@@ -222,46 +224,52 @@ def run_metadata(scenario_name: str, scenario_source: str | Path, controller_kin
     }
 
 
+RunChannel = Channel  # a recording's channel handle (McapRunWriter.add_channel)
+
+
 class McapRunWriter:
-    """One MCAP file in the ros2 profile; channels registered on first use."""
+    """One MCAP file in the ros2 profile, written by Foxglove's SDK (foxglove-sdk: the Rust
+    MCAP writer of the mcap project behind a Python call), because the lockstep records up to
+    116 messages a step and mcap's Python writer costs several times more per message
+    (docs/design.md, "Recording"). Zstd-compressed chunks of CHUNK_BYTES; a writer killed
+    mid-run leaves every complete chunk readable (the one being filled is cut short).
+    Channels are registered when the recording starts; the file lists those that carried a
+    message."""
 
     def __init__(self, path: Path, metadata: dict[str, str]) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
-        self._stream = path.open("wb")
-        self._writer = Writer(self._stream, chunk_size=CHUNK_BYTES,
-                              compression=CompressionType.ZSTD)
-        self._writer.start(profile=PROFILE, library=f"spm_aec {software_version()}")
-        self._writer.add_metadata(METADATA_NAME, metadata)
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
-        self._sequence = 0
+        self._context = Context()  # this file's channels only (the SDK's default is global)
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, profile=PROFILE,
+                                   chunk_size=CHUNK_BYTES)
+        self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self._context,
+                                          writer_options=options)
+        self._writer.write_metadata(METADATA_NAME, metadata)
+        self._schemas: dict[str, Schema] = {}
+        self._closed = False
         self.messages = 0
 
-    def add_channel(self, topic: str, type_name: str) -> int:
+    def add_channel(self, topic: str, type_name: str) -> RunChannel:
         if type_name not in self._schemas:
-            self._schemas[type_name] = self._writer.register_schema(
-                name=schema_name(type_name), encoding="ros2msg",
-                data=ros2msg_schema(type_name).encode())
-        channel = self._writer.register_channel(
-            topic=topic, message_encoding="cdr", schema_id=self._schemas[type_name])
-        self._channels[topic] = channel
-        return channel
+            self._schemas[type_name] = Schema(name=schema_name(type_name), encoding="ros2msg",
+                                              data=ros2msg_schema(type_name).encode())
+        return Channel(topic, message_encoding="cdr", schema=self._schemas[type_name],
+                       context=self._context)
 
-    def write(self, channel: int, data: bytes, log_time_ns: int) -> None:
-        self._writer.add_message(channel_id=channel, log_time=log_time_ns, data=data,
-                                 publish_time=log_time_ns, sequence=self._sequence)
-        self._sequence += 1
+    def write(self, channel: RunChannel, data: bytes, log_time_ns: int) -> None:
+        # the SDK's channel without its Python wrapper (which checks for JSON and str on every
+        # call, 0.6 µs); publish time = log time, sequence numbers per channel
+        channel.base.log(data, log_time_ns)
         self.messages += 1
 
     def attach(self, name: str, data: bytes, media_type: str = "text/csv") -> None:
         """A file kept with the recording (an MCAP attachment; readers of messages skip it)."""
         now = time.time_ns()
-        self._writer.add_attachment(create_time=now, log_time=now, name=name,
-                                    media_type=media_type, data=data)
+        self._writer.attach(log_time=now, create_time=now, name=name, media_type=media_type,
+                            data=data)
 
     def close(self) -> None:
-        if self._stream.closed:
+        if self._closed:
             return
-        self._writer.finish()
-        self._stream.close()
+        self._closed = True
+        self._writer.close()

@@ -29,7 +29,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 
-from spm_runtime.mcap_format import McapRunWriter, run_metadata
+from spm_runtime.mcap_format import McapRunWriter, RunChannel, run_metadata
 from spm_runtime.qos import STATUS_QOS, profile
 from spm_runtime.spin import StopRequest, make_executor
 from spm_sim import interface
@@ -117,7 +117,7 @@ class RecorderNode(Node):
     def _machine_count(scenario) -> int:
         return len(case_machine_data(scenario.case, scenario.dynamics))
 
-    def on_message(self, channel: int, data: bytes) -> None:
+    def on_message(self, channel: RunChannel, data: bytes) -> None:
         self.writer.write(channel, data, time.time_ns())
         self.last_message = time.monotonic()
 
