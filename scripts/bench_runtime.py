@@ -35,7 +35,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from spm_runtime.dds import free_domain_id
+from spm_runtime.dds import free_domain_id, processes_in_domain
 
 REPO = Path(__file__).resolve().parents[1]
 TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
@@ -80,19 +80,6 @@ def proc_parent(pid: int) -> int | None:
         return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
     except (OSError, IndexError, ValueError):
         return None
-
-
-def processes_in_domain(domain: int) -> list[int]:
-    needle = f"ROS_DOMAIN_ID={domain}".encode()
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                if needle in (entry / "environ").read_bytes().split(b"\0"):
-                    found.append(int(entry.name))
-            except OSError:
-                continue
-    return found
 
 
 def process_class(pid: int, zygotes: set[int]) -> str:

@@ -73,6 +73,22 @@ def free_domain_id(rng: random.Random | None = None) -> int:
 
 
 
+def processes_in_domain(domain: int) -> list[int]:
+    """PIDs of the live processes (but this one) whose environment sets this ROS_DOMAIN_ID:
+    a run's processes, when the domain was chosen free for it (free_domain_id)."""
+    needle = f"ROS_DOMAIN_ID={domain}".encode()
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if needle in (entry / "environ").read_bytes().split(b"\0"):
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
 def ros_environment(
     domain_id: int,
     *,

@@ -19,7 +19,7 @@ from rosbags.highlevel import AnyReader
 from aec_node.closed_loop import run_closed_loop
 from spm_analysis.runs import read_run
 from spm_runtime.auth import RunKeys, write_key_file
-from spm_runtime.dds import free_domain_id, ros_environment
+from spm_runtime.dds import free_domain_id, processes_in_domain, ros_environment
 from spm_sim import interface
 from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
@@ -37,21 +37,6 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 def launcher(*args: str) -> list[str]:
     return [sys.executable, "-m", "spm_runtime.launcher", *args]
-
-
-def processes_in_domain(domain: int) -> list[int]:
-    """PIDs of live processes whose environment has this ROS_DOMAIN_ID (ours, by construction)."""
-    needle = f"ROS_DOMAIN_ID={domain}".encode()
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            if needle in (entry / "environ").read_bytes().split(b"\0"):
-                found.append(int(entry.name))
-        except OSError:
-            continue
-    return found
 
 
 def fastdds_shm_files() -> set[str]:
