@@ -13,6 +13,7 @@ its COI-relative speeds decay (σ_env < -SIGMA_RESOLUTION).
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -140,15 +141,27 @@ def trio_of(ev: Evaluation, scenario: str, reading: str, setting: str
     return trio if set(trio) == {"aec", "rnc", "none"} else None
 
 
-def _missing(scenario: str) -> Check:
-    return Check(None, f"{scenario}: not all of AEC, RNC, IEEE ran")
+Trio = dict[str, RunSummary]  # "aec", "rnc", "none" -> that run's summary
+TrioCheck = Callable[[Trio, Evaluation, str, str], Check]
+
+
+def over_trio(scenario: str) -> Callable[[TrioCheck], Rule]:
+    """A rule of the scenario's three runs: the check gets them (and the evaluation, reading,
+    setting); without all three the rule says so (holds None) without calling it."""
+    def wrap(check: TrioCheck) -> Rule:
+        @functools.wraps(check)
+        def rule(ev: Evaluation, reading: str, setting: str) -> Check:
+            trio = trio_of(ev, scenario, reading, setting)
+            if trio is None:
+                return Check(None, f"{scenario}: not all of AEC, RNC, IEEE ran")
+            return check(trio, ev, reading, setting)
+        return rule
+    return wrap
 
 
 def all_stable(scenario: str) -> Rule:
-    def rule(ev: Evaluation, reading: str, setting: str) -> Check:
-        trio = trio_of(ev, scenario, reading, setting)
-        if trio is None:
-            return _missing(scenario)
+    @over_trio(scenario)
+    def rule(trio: Trio, ev: Evaluation, reading: str, setting: str) -> Check:
         parts = [f"{_label(k)} {'stable' if is_stable(s) else 'NOT stable'} (σ_env "
                  f"{_fmt(_damping('sigma_env')(s), ' 1/s')}, max |δ−δ_COI| "
                  f"{_fmt(s.max_angle_dev, ' rad')})" for k, s in trio.items()]
@@ -157,10 +170,8 @@ def all_stable(scenario: str) -> Rule:
 
 
 def aec_best_on_means(scenario: str, outputs: Sequence[str]) -> Rule:
-    def rule(ev: Evaluation, reading: str, setting: str) -> Check:
-        trio = trio_of(ev, scenario, reading, setting)
-        if trio is None:
-            return _missing(scenario)
+    @over_trio(scenario)
+    def rule(trio: Trio, ev: Evaluation, reading: str, setting: str) -> Check:
         ranks = [rank_mean(trio, o) for o in outputs]
         text = "; ".join(describe(f"{OUTPUT_LABELS[o]}^n time mean", r)
                          for o, r in zip(outputs, ranks, strict=True))
@@ -168,10 +179,8 @@ def aec_best_on_means(scenario: str, outputs: Sequence[str]) -> Rule:
     return rule
 
 
-def s1_speed(ev: Evaluation, reading: str, setting: str) -> Check:
-    trio = trio_of(ev, S1, reading, setting)
-    if trio is None:
-        return _missing(S1)
+@over_trio(S1)
+def s1_speed(trio: Trio, ev: Evaluation, reading: str, setting: str) -> Check:
     mean, sigma = rank_mean(trio, "s_omega"), rank_sigma(trio)
     better = all(r.beats(k, "none") for r in (mean, sigma) for k in ("aec", "rnc"))
     a, b = mean.values["aec"], mean.values["rnc"]
@@ -181,20 +190,16 @@ def s1_speed(ev: Evaluation, reading: str, setting: str) -> Check:
                  f"AEC/RNC S_ω^n ratio {_fmt(a / b if b else math.inf)}")
 
 
-def s2_smoothest(ev: Evaluation, reading: str, setting: str) -> Check:
-    trio = trio_of(ev, S2, reading, setting)
-    if trio is None:
-        return _missing(S2)
+@over_trio(S2)
+def s2_smoothest(trio: Trio, ev: Evaluation, reading: str, setting: str) -> Check:
     ranks = {"σ_env": (rank_sigma(trio), " 1/s"), "least-damped ζ": (rank_zeta_min(trio), ""),
              "settling": (rank_settling(trio), " s")}
     return Check(all(r.is_best("aec") for r, _ in ranks.values()),
                  "; ".join(describe(n, r, u) for n, (r, u) in ranks.items()))
 
 
-def s2_beats_ieee(ev: Evaluation, reading: str, setting: str) -> Check:
-    trio = trio_of(ev, S2, reading, setting)
-    if trio is None:
-        return _missing(S2)
+@over_trio(S2)
+def s2_beats_ieee(trio: Trio, ev: Evaluation, reading: str, setting: str) -> Check:
     sigma, zeta, settling = rank_sigma(trio), rank_zeta_min(trio), rank_settling(trio)
     holds = (sigma.beats("aec", "none") and zeta.beats("aec", "none")
              and not settling.beats("none", "aec"))
@@ -203,10 +208,8 @@ def s2_beats_ieee(ev: Evaluation, reading: str, setting: str) -> Check:
                         f"{describe('settling', settling, ' s')}")
 
 
-def s2_rnc_oscillation(ev: Evaluation, reading: str, setting: str) -> Check:
-    trio = trio_of(ev, S2, reading, setting)
-    if trio is None:
-        return _missing(S2)
+@over_trio(S2)
+def s2_rnc_oscillation(trio: Trio, ev: Evaluation, reading: str, setting: str) -> Check:
     tol = of_resolution(list(trio.values()), ev.settings)
     ofs = {o: rank_index(trio, "of", o, tol) for o in ("s_omega", "v_t")}
     high = all(r.values["rnc"] - max(r.values["aec"], r.values["none"]) > tol
@@ -219,10 +222,8 @@ def s2_rnc_oscillation(ev: Evaluation, reading: str, setting: str) -> Check:
     return Check(high and over.beats("rnc", "aec") and over.beats("rnc", "none"), text)
 
 
-def s2_ieee_unstable(ev: Evaluation, reading: str, setting: str) -> Check:
-    trio = trio_of(ev, S2, reading, setting)
-    if trio is None:
-        return _missing(S2)
+@over_trio(S2)
+def s2_ieee_unstable(trio: Trio, ev: Evaluation, reading: str, setting: str) -> Check:
     s = trio["none"]
     text = (f"IEEE alone: {'stable' if is_stable(s) else 'NOT stable'} (σ_env "
             f"{_fmt(_damping('sigma_env')(s), ' 1/s')}, least-damped ζ "
@@ -236,10 +237,8 @@ def s2_ieee_unstable(ev: Evaluation, reading: str, setting: str) -> Check:
     return Check(not is_stable(s), text)
 
 
-def s3_voltage_cost(ev: Evaluation, reading: str, setting: str) -> Check:
-    trio = trio_of(ev, S3, reading, setting)
-    if trio is None:
-        return _missing(S3)
+@over_trio(S3)
+def s3_voltage_cost(trio: Trio, ev: Evaluation, reading: str, setting: str) -> Check:
     ranks = {(i, o): rank_index(trio, i, o, math.inf)
              for i in ("os", "sse") for o in ("v_t", "q_e", "e_fd")}
     lost = [f"{INDEX_LABELS[i]} {OUTPUT_LABELS[o]} ({'='.join(map(_label, r.winners))})"
@@ -249,10 +248,8 @@ def s3_voltage_cost(ev: Evaluation, reading: str, setting: str) -> Check:
     return Check(not lost, text + (f". AEC not best in: {', '.join(lost)}" if lost else ""))
 
 
-def s3_speed(ev: Evaluation, reading: str, setting: str) -> Check:
-    trio = trio_of(ev, S3, reading, setting)
-    if trio is None:
-        return _missing(S3)
+@over_trio(S3)
+def s3_speed(trio: Trio, ev: Evaluation, reading: str, setting: str) -> Check:
     os_rank, sigma = rank_index(trio, "os", "s_omega", math.inf), rank_sigma(trio)
     a, b = os_rank.values["aec"], os_rank.values["rnc"]
     slightly_bigger = os_rank.beats("rnc", "aec") and a <= SIMILAR_FACTOR * b
