@@ -38,16 +38,16 @@ def traffic(steps: int) -> list[tuple[int, bytes, int]]:
     low bits), so that it compresses about as the recorded ones do."""
     out = []
 
-    def rng(size: int) -> bytes:
+    def payload(size: int) -> bytes:
         return os.urandom(16) + (bytes(range(256)) * (size // 256 + 1))[:size - 16]
     for step in range(steps):
         t = 1_000_000_000 + step * 10_000_000
         for j in range(N_MACHINES):
-            out.append((j, rng(MEASUREMENT_BYTES), t + j))
+            out.append((j, payload(MEASUREMENT_BYTES), t + j))
         for j in range(N_MACHINES):
-            out.append((N_MACHINES + j, rng(COMMAND_BYTES), t + 100_000 + j))
-        out.append((2 * N_MACHINES, rng(SNAPSHOT_BYTES), t + 200_000))
-        out.append((2 * N_MACHINES + 1, rng(STATUS_BYTES), t + 200_001))
+            out.append((N_MACHINES + j, payload(COMMAND_BYTES), t + 100_000 + j))
+        out.append((2 * N_MACHINES, payload(SNAPSHOT_BYTES), t + 200_000))
+        out.append((2 * N_MACHINES + 1, payload(STATUS_BYTES), t + 200_001))
     return out
 
 

@@ -129,10 +129,10 @@ def describe(name: str, r: Ranking, unit: str = "", best: str = "best") -> str:
 
 # ----------------------------------------------------------------------------- rules
 Rule = Callable[[Evaluation, str, str], Check]
+Trio = dict[str, RunSummary]  # "aec", "rnc", "none" -> that run's summary
 
 
-def trio_of(ev: Evaluation, scenario: str, reading: str, setting: str
-            ) -> dict[str, RunSummary] | None:
+def trio_of(ev: Evaluation, scenario: str, reading: str, setting: str) -> Trio | None:
     """The three runs of one comparison, or None when one of them is missing."""
     comp = ev.comparison(scenario, reading, setting)
     if comp is None:
@@ -141,7 +141,6 @@ def trio_of(ev: Evaluation, scenario: str, reading: str, setting: str
     return trio if set(trio) == {"aec", "rnc", "none"} else None
 
 
-Trio = dict[str, RunSummary]  # "aec", "rnc", "none" -> that run's summary
 TrioCheck = Callable[[Trio, Evaluation, str, str], Check]
 
 

@@ -72,7 +72,6 @@ def free_domain_id(rng: random.Random | None = None) -> int:
     return rng.choice(candidates)
 
 
-
 def processes_in_domain(domain: int) -> list[int]:
     """PIDs of the live processes (but this one) whose environment sets this ROS_DOMAIN_ID:
     a run's processes, when the domain was chosen free for it (free_domain_id)."""
