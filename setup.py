@@ -43,6 +43,7 @@ setup(
             "recorder = spm_runtime.recorder:main",
             "launch_system = spm_runtime.launcher:main",
             "host = spm_runtime.host:main",
+            "discovery_server = spm_runtime.discovery:serve",
             "spm_aec = spm_analysis.cli:main",
         ],
     },

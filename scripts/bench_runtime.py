@@ -11,7 +11,8 @@ configuration the medians of:
   controllers (per controller-step), recorder process, launcher; robust to other load on
   the machine, so it is the primary figure;
 - lockstep steps/s (the simulator's own figure: secondary, it moves with the machine's load);
-- start-up to step 0 and missed deadlines.
+- start-up to step 0 (wall time, and the CPU every process of the run spent until then) and
+  missed deadlines.
 
 ``--previous DIR`` adds the previous design side by side: DIR is a source tree of an earlier
 version (``git archive <commit> | tar -x -C DIR``), run with this venv (PYTHONPATH=DIR).
@@ -53,12 +54,14 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {
     "executor-loops": (["--no-record", "--controller-loop", "executor",
                         "--simulator-loop", "executor"], False),
     "shm": (["--no-record", "--dds-profile", "{shm_profile}"], False),
+    "peers-discovery": (["--no-record", "--discovery", "peers"], False),
     "previous-composed": (["--no-record", "--composed"], True),
     "previous-composed+rec": (["--composed"], True),
     "composed": (["--no-record", "--composed"], False),
     "composed+rec": (["--composed"], False),
     "composed-dds": (["--no-record", "--composed", "--composed-transport", "dds"], False),
     "composed-dds+rec": (["--composed", "--composed-transport", "dds"], False),
+    "composed-peers-discovery": (["--no-record", "--composed", "--discovery", "peers"], False),
 }
 DEFAULT_CONFIGS = ("previous,previous+rec,new,new+rec,new+recorder-process,reliable-qos,"
                    "message-objects,executor-loops,previous-composed,composed,composed+rec,composed-dds")
@@ -83,7 +86,7 @@ def proc_parent(pid: int) -> int | None:
 
 
 def process_class(pid: int, zygotes: set[int]) -> str:
-    """simulator | controller | recorder | zygote | other, from the command line."""
+    """simulator | controller | recorder | discovery | zygote | other, from the command line."""
     try:
         argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
     except OSError:
@@ -91,9 +94,10 @@ def process_class(pid: int, zygotes: set[int]) -> str:
     text = b" ".join(argv)
     if b"spm_runtime.zygote" in text:
         return "controller" if proc_parent(pid) in zygotes else "zygote"
-    for name in (b"composed", b"simulator", b"recorder", b"controller"):
+    for name in (b"composed", b"simulator", b"recorder", b"controller", b"discovery_server"):
         if any(a.endswith(b"/" + name) or a == b"spm_runtime." + name for a in argv):
-            return {b"composed": "simulator"}.get(name, name.decode())
+            return {b"composed": "simulator", b"discovery_server": "discovery"}.get(
+                name, name.decode())
     return "other"
 
 
@@ -179,6 +183,7 @@ class RunResult:
     cpu_us_per_step: dict[str, float] = field(default_factory=dict)
     threads_us_per_step: dict[str, float] = field(default_factory=dict)  # all processes
     controllers: int = 0
+    startup_cpu_s: float = 0.0  # every process's CPU from its start to step 0
 
 
 def run_config(config: str, args: argparse.Namespace, workdir: Path, rep: int,
@@ -217,6 +222,7 @@ def run_config(config: str, args: argparse.Namespace, workdir: Path, rep: int,
         raise SystemExit(f"{tag} failed (exit {proc.returncode}):\n{tail}")
     stats = json.loads(stats_path.read_text())
     result = RunResult(config, stats)
+    result.startup_cpu_s = sum(cpu for _cls, cpu in before.processes.values())
     steps = max(1, int(stats["steps"]))
     totals: dict[str, float] = {}
     for pid, (cls, cpu) in after.processes.items():
@@ -268,7 +274,7 @@ def report(results: dict[str, list[RunResult]], args: argparse.Namespace) -> str
              "of the same repetition (new, or composed): robust to the machine's load drifting",
              f"{'configuration':<22} {'sim':>7} {'ctrl/cs':>8} {'rec':>7} {'launch':>7} "
              f"{'total ms':>8} {'x ref':>6} {'steps/s':>8} {'x ref':>6} {'target':>6} "
-             f"{'start s':>7} {'missed':>6} {'PSS/ctrl MB':>11}"]
+             f"{'start s':>7} {'start CPU s':>11} {'missed':>6} {'PSS/ctrl MB':>11}"]
     for config, runs in results.items():
         def cpu(cls: str, per_controller: bool = False, runs: list[RunResult] = runs) -> float:
             vals = []
@@ -288,6 +294,7 @@ def report(results: dict[str, list[RunResult]], args: argparse.Namespace) -> str
             f"{paired(runs, ref, lambda r: r.cpu_us_per_step['total']):>6.2f} "
             f"{steps:>8.1f} {paired(runs, ref, lambda r: r.stats['steps_per_s']):>6.2f} "
             f"{target:>6.0f} {median([r.stats['startup_s'] for r in runs]):>7.1f}"
+            f" {median([r.startup_cpu_s for r in runs]):>11.1f}"
             f" {max(r.stats['missed_deadlines'] or 0 for r in runs):>6}"
             f" {median([r.stats['pss_mb_per_controller_process'] for r in runs]):>11.1f}")
     lines += recording_costs(results)

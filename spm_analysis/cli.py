@@ -19,6 +19,8 @@ SUBCOMMANDS = {
     "run": ("spm_runtime.launcher", "run a scenario: simulator + one controller per machine"),
     "host": ("spm_runtime.host",
              "a run across hosts: start this host's controllers (--deployment FILE --name HOST)"),
+    "observe": ("spm_runtime.discovery",
+                "the environment to watch a run on this host (DOMAIN [-- COMMAND ...])"),
     "analyze": ("spm_analysis.analyze", "analyze recorded MCAP runs"),
     "evaluate": ("spm_analysis.evaluate",
                  "the paper's evaluation: S1-S3 x aec/rnc/none runs and docs/evaluation.md"),

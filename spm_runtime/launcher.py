@@ -45,7 +45,13 @@ from spm_runtime.auth import (
     write_machine_key_files,
 )
 from spm_runtime.controller_node import LEAN_FLAG, NO_PARAMETER_SERVICES_FLAG
-from spm_runtime.dds import MAX_DOMAIN_ID, free_domain_id, ros_environment
+from spm_runtime.dds import (
+    DISCOVERY_MODES,
+    MAX_DOMAIN_ID,
+    free_domain_id,
+    ros_environment,
+    write_discovery_profile,
+)
 from spm_runtime.deployment import Deployment, deployment_for_run
 from spm_runtime.exit_codes import (
     EXIT_INTERRUPTED,
@@ -54,7 +60,13 @@ from spm_runtime.exit_codes import (
     outcome_text,
 )
 from spm_runtime.links import check_scenario_links
-from spm_runtime.processes import ChildDeaths, ProcessSet, exit_status, pss_mb
+from spm_runtime.processes import (
+    DISCOVERY_PROCESS,
+    ChildDeaths,
+    ProcessSet,
+    exit_status,
+    pss_mb,
+)
 from spm_runtime.qos import STATUS_QOS
 from spm_runtime.recorder import recording_problem
 from spm_runtime.routes import TRANSPORT_PARAMETER, TRANSPORTS
@@ -116,7 +128,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the run's measured figures (start-up, steps/s, memory) here")
     p.add_argument("--dds-profile", type=Path, default=None,
                    help="Fast DDS XML profile for every process (default: "
-                        "config/dds/fastdds_localhost.xml)")
+                        "config/dds/fastdds_localhost.xml with --discovery)")
+    p.add_argument("--discovery", choices=DISCOVERY_MODES, default=None,
+                   help="how the run's participants find each other on this host: server "
+                        "(default with controller processes: a discovery server process, "
+                        "every other one its client) or peers (default --composed, and the "
+                        "previous design: each probes 160 participant ports of 127.0.0.1); "
+                        "tools watch either through `spm_aec observe DOMAIN`. Runs across "
+                        "hosts and --dds-profile use their profile's discovery")
     p.add_argument("--deployment", type=Path, default=None, metavar="FILE",
                    help="a run across hosts (docs/network.md): start the simulator host's "
                         "share; `spm_aec host --deployment FILE --name HOST` on each other host")
@@ -181,6 +200,7 @@ class RunPlan:
     machine_keys: Path | None = None  # directory of the controllers' machine key files
     respawn: bool = False  # restart controllers that die during the run
     composed_transport: str = "direct"  # spm_runtime.routes.TRANSPORTS
+    discovery: str = "server"  # DISCOVERY_MODES, or "profile" (--dds-profile, a deployment's)
 
     @property
     def kind_label(self) -> str:
@@ -211,6 +231,9 @@ def check_options(args: argparse.Namespace) -> None:
         raise ValueError(f"--drop-fraction must be in [0, 1), got {args.drop_fraction}")
     if args.dds_profile is not None and not args.dds_profile.is_file():
         raise ValueError(f"--dds-profile {args.dds_profile}: no such file")
+    if args.discovery is not None and (args.dds_profile or args.deployment):
+        raise ValueError("--discovery is for the shipped profile on one host: a --dds-profile "
+                         "or --deployment run uses its own profile's discovery")
     if args.params is not None and not Path(args.params).is_file():
         raise ValueError(f"--params {args.params}: no such parameters file")
     if args.key_file is not None:
@@ -272,7 +295,18 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
                    args.controller_loop == "lean", args.simulator_loop, args.drop_fraction,
                    deployment, deployment.simulator if deployment else "", links_json,
                    key_file=args.key_file, respawn=args.respawn,
-                   composed_transport=args.composed_transport)
+                   composed_transport=args.composed_transport,
+                   discovery=discovery_mode(args))
+
+
+def discovery_mode(args: argparse.Namespace) -> str:
+    """A discovery server for runs of separate processes; a composed run (two or three
+    participants) probes its peers: a server saves it nothing, and one composed run of four
+    with a recorder process lost six of its endpoints in the server's relay for good
+    (docs/design.md)."""
+    if args.dds_profile is not None or args.deployment is not None:
+        return "profile"
+    return args.discovery or ("peers" if args.composed else "server")
 
 
 def find_this_prefix() -> None:
@@ -580,12 +614,15 @@ def machines_here(plan: RunPlan) -> list[MachineId]:
     return plan.deployment.machines_of(plan.host, len(plan.kinds))
 
 
-def run_environment(plan: RunPlan) -> dict[str, str]:
-    """Every process's environment: the run's domain and DDS profile (a deployment's is
-    generated next to the logs)."""
+def run_environment(plan: RunPlan, role: str = "client") -> dict[str, str]:
+    """Every process's environment: the run's domain and DDS profile (a deployment's and the
+    discovery server's and its clients' are generated next to the logs); role: "server" for
+    the discovery server's process."""
     profile = plan.dds_profile
     if plan.deployment is not None:
         profile = plan.deployment.write_profile(plan.log_dir, len(plan.kinds))
+    if plan.discovery == "server":
+        profile = write_discovery_profile(role, plan.domain_id, plan.log_dir)
     env = ros_environment(plan.domain_id, many_participants=True, profile=profile)
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -627,8 +664,12 @@ def launch(plan: RunPlan) -> int:
     plan.key_file = plan.key_file or private_key_file()
     plan.machine_keys = private_machine_keys(plan)
     try:
+        if plan.discovery == "server":  # first: every other participant is its client
+            procs.start(DISCOVERY_PROCESS, executable("discovery_server"),
+                        env=run_environment(plan, role="server"))
         if plan.recorder == "process":
-            procs.start("recorder", executable("recorder") + recorder_args(plan))
+            procs.start("recorder", executable("recorder") + recorder_args(plan),
+                        env=run_environment(plan, role="observer"))
         # the simulator first: its imports and initialization overlap the controllers' start
         procs.start("simulator", simulator_command(plan))
         if not plan.composed:
@@ -636,6 +677,8 @@ def launch(plan: RunPlan) -> int:
         if not stop.requested:
             LOG.info("started %d processes on ROS_DOMAIN_ID %d; logs in %s",
                      len(procs.procs), plan.domain_id, plan.log_dir)
+            if plan.discovery == "server":
+                LOG.info("to watch it: spm_aec observe %d -- ros2 topic list", plan.domain_id)
             code = watch(procs, watcher, progress, stop, deaths)
     finally:
         if stop.requested:
@@ -648,6 +691,7 @@ def launch(plan: RunPlan) -> int:
         procs.stop(procs.running("simulator"))
         procs.stop(procs.running("controller"))
         procs.stop(procs.running("recorder"))  # it drains what is in flight, then closes
+        procs.stop(procs.running(DISCOVERY_PROCESS))  # last: nobody left to discover
         procs.close_zygote()
         remove_stale_fastdds_segments()
         if made_key_file:

@@ -18,6 +18,7 @@ from pathlib import Path
 from spm_runtime.exit_codes import EXIT_HANDSHAKE
 
 LOG = logging.getLogger("spm_aec.launch")
+DISCOVERY_PROCESS = "discovery"  # the discovery server's process name (and log file)
 STOP_GRACE_S = 20.0  # 54 processes shutting down at once on 2 cores
 RESPAWN_MAX = 5  # restarts of one controller in a run (--respawn), then it stays down
 
@@ -65,10 +66,12 @@ class ProcessSet:
         """A child's log file; a respawned one's (attempt n) its own, next to the first."""
         return self.log_dir / (f"{name}.log" if attempt == 0 else f"{name}.respawn{attempt}.log")
 
-    def start(self, name: str, cmd: list[str], attempt: int = 0) -> subprocess.Popen:
+    def start(self, name: str, cmd: list[str], attempt: int = 0,
+              env: dict[str, str] | None = None) -> subprocess.Popen:
+        """env: this child's own environment instead of the set's."""
         self.commands[name] = cmd
         log = self.log_path(name, attempt).open("w")
-        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen(cmd, env=env or self.env, stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True)
         log.close()
         self.procs[name] = proc
@@ -180,7 +183,9 @@ class ChildDeaths:
                             proc.returncode, log)
                 continue
             self.names[name] = proc.returncode
-            what = "the recording is incomplete" if name == "recorder" else "its input is held"
+            what = {"recorder": "the recording is incomplete",
+                    DISCOVERY_PROCESS: "participants that join now are not discovered"}.get(
+                name, "its input is held")
             LOG.error("%s exited (code %s) during the run: %s (see %s)", name,
                       proc.returncode, what, log)
         return None

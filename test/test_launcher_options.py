@@ -36,6 +36,8 @@ BAD = [
     (["--drop-fraction", "1.5"], "--drop-fraction"),
     (["--drop-fraction", "nan"], "--drop-fraction"),
     (["--dds-profile", "missing.xml"], "missing.xml"),
+    (["--discovery", "peers", "--dds-profile", __file__], "--discovery"),
+    (["--discovery", "multicast"], "--discovery"),
     (["--no-record", "--recorder", "process"], "--no-record"),
     (["--mode", "fast"], "--mode"),
     (["--spawn", "thread"], "--spawn"),

@@ -19,7 +19,7 @@ from rosbags.highlevel import AnyReader
 from aec_node.closed_loop import run_closed_loop
 from spm_analysis.runs import read_run
 from spm_runtime.auth import RunKeys, write_key_file
-from spm_runtime.dds import free_domain_id, processes_in_domain, ros_environment
+from spm_runtime.dds import free_domain_id, observer_environment, processes_in_domain
 from spm_sim import interface
 from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
@@ -136,12 +136,12 @@ def probe(env: dict[str, str], *args: str) -> dict:
 def test_local_information_graph_intruder_refused_and_ctrl_c_leaves_a_complete_file(tmp_path):
     out = tmp_path / "long.mcap"
     domain = free_domain_id()
-    env = ros_environment(domain)
     run = subprocess.Popen(launcher(SCENARIO, "--t-end", "30", "--output", str(out),
                                     "--domain-id", str(domain)),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert wait_for_line(out.with_suffix(".logs") / "simulator.log", "running", 300)
+        env = observer_environment(domain)  # a tool watching the run: the whole graph
         graph = probe(env, "graph", str(N_MACHINES))
         intrusion = probe(env, "wrong-command", "5", "6")
     finally:
