@@ -50,7 +50,9 @@ from spm_runtime.dds import (
     MAX_DOMAIN_ID,
     free_domain_id,
     ros_environment,
+    run_peers_profile,
     write_discovery_profile,
+    write_profile,
 )
 from spm_runtime.deployment import Deployment, deployment_for_run
 from spm_runtime.exit_codes import (
@@ -615,14 +617,16 @@ def machines_here(plan: RunPlan) -> list[MachineId]:
 
 
 def run_environment(plan: RunPlan, role: str = "client") -> dict[str, str]:
-    """Every process's environment: the run's domain and DDS profile (a deployment's and the
-    discovery server's and its clients' are generated next to the logs); role: "server" for
-    the discovery server's process."""
+    """Every process's environment: the run's domain and DDS profile (a deployment's, and the
+    run's own, generated next to the logs); role: "client" (the run's processes), "server"
+    (the discovery server's), "observer" (the recorder process: it sees the whole graph)."""
     profile = plan.dds_profile
     if plan.deployment is not None:
         profile = plan.deployment.write_profile(plan.log_dir, len(plan.kinds))
     if plan.discovery == "server":
         profile = write_discovery_profile(role, plan.domain_id, plan.log_dir)
+    elif plan.discovery == "peers" and role != "observer":
+        profile = write_profile(plan.log_dir / "fastdds_run.xml", run_peers_profile())
     env = ros_environment(plan.domain_id, many_participants=True, profile=profile)
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -16,9 +16,11 @@ import pytest
 
 from spm_runtime.dds import (
     FASTDDS_NS,
+    GRAPH_TOPIC,
     MAX_DOMAIN_ID,
     RTPS_DOMAIN_GAIN,
     RTPS_PORT_BASE,
+    UNREAD_PARTITION,
     dds_profile_path,
     discovery_profile,
     discovery_server_port,
@@ -71,6 +73,11 @@ def test_each_role_is_the_shipped_profile_with_discovery_through_the_server(role
     text = discovery_profile(role, 42)
     for kept in ("<address>127.0.0.1</address>", "fastdds.type_propagation", "spm_aec_writer"):
         assert kept in text
+    # only an observer reads the ROS graph topic; a run's own processes leave it unread
+    unread = [r for r in root.iter(Q("data_reader"))
+              if r.get("profile_name") == GRAPH_TOPIC
+              and UNREAD_PARTITION in [n.text for n in r.iter(Q("name"))]]
+    assert len(unread) == (0 if role == "observer" else 1)
     with pytest.raises(ValueError, match="role"):
         discovery_profile("peer", 42)
 
