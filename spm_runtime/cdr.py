@@ -12,6 +12,11 @@ Plain CDR (XCDR1, what ROS 2 DDS puts on the wire and rosbag2 records), two ways
   computed here from the definition), and reading one back is one ``unpack_from`` after a
   check of the constant bytes. Offsets are never written by hand, so a field added to a
   .msg file moves them by itself.
+- :func:`compile_encoder`: any message whose arrays change from one sample to the next
+  (the grid's snapshot, the statuses), encoded whole from {field path: value}.
+
+Longer than 500 lines because the three codecs share one reading of the .msg definitions
+(field parser, CDR alignment, struct codes); apart, each would carry a copy of it.
 """
 
 from __future__ import annotations
@@ -212,6 +217,82 @@ def compile_decoder(type_name: str, texts: dict[str, str]) -> Callable[[bytes], 
 
     reader_for(root, True)  # compile now: schema errors surface here, not per message
     return decode
+
+
+def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str, Any]], bytes]:
+    """An encoder of whole messages, {dotted field path: value} -> CDR bytes (little-endian),
+    from the .msg texts by type name (message_definitions): for messages whose arrays change
+    from one sample to the next (a snapshot of the grid), which a :class:`FixedLayout` cannot
+    hold. A field left out is its type's default (0, "", empty); a primitive array is written
+    from any sequence or numpy array in one call. rclpy's deserializer reads what it writes
+    back as the message it was given (test/test_wire.py); padding is zeros."""
+    writers: list[Callable[[bytearray, dict[str, Any]], None]] = []
+
+    def align(buf: bytearray, size: int) -> None:
+        rem = (len(buf) - _HEADER) % size
+        if rem:
+            buf += bytes(size - rem)
+
+    def scalar_writer(path: str, type_name: str) -> Callable:
+        packer = struct.Struct("<" + _code(type_name))
+        size, default = packer.size, (False if type_name == "bool" else 0)
+
+        def write(buf: bytearray, values: dict[str, Any]) -> None:
+            if size > 1:
+                align(buf, size)
+            buf += packer.pack(values.get(path, default))
+
+        return write
+
+    def string_writer(path: str) -> Callable:
+        def write(buf: bytearray, values: dict[str, Any]) -> None:
+            data = values.get(path, "").encode("utf-8") + b"\0"
+            align(buf, 4)
+            buf += len(data).to_bytes(4, "little") + data
+
+        return write
+
+    def array_writer(path: str, type_name: str, count: int) -> Callable:
+        dtype = np.dtype("<" + _PRIMITIVE_DTYPES[type_name])
+
+        def write(buf: bytearray, values: dict[str, Any]) -> None:
+            data = np.asarray(values.get(path, ()), dtype=dtype)
+            if count < 0:
+                align(buf, 4)
+                buf += len(data).to_bytes(4, "little")
+            elif len(data) != count:
+                raise ValueError(f"{path}: {count} elements expected, got {len(data)}")
+            if len(data) and dtype.itemsize > 1:
+                align(buf, dtype.itemsize)
+            buf += data.tobytes()
+
+        return write
+
+    def lay_out(typ: str, prefix: str) -> None:
+        if typ not in texts:
+            raise SchemaError(f"no definition of {typ} (needed by {type_name})")
+        for f in parse_fields(texts[typ], split_type_name(typ)[0]):
+            path = prefix + f.name
+            if f.type in _PRIMITIVE_DTYPES:
+                writers.append(scalar_writer(path, f.type) if f.array is None
+                               else array_writer(path, f.type, f.array))
+            elif f.array is not None:
+                raise SchemaError(f"{type_name}.{path}: arrays of {f.type} are not supported "
+                                  "by the encoder")
+            elif f.type == "string":
+                writers.append(string_writer(path))
+            else:
+                lay_out(f.type, path + ".")
+
+    lay_out(normalize_type_name(type_name), "")
+
+    def encode(values: dict[str, Any]) -> bytes:
+        buf = bytearray(_ENCAPSULATION_LE)
+        for write in writers:
+            write(buf, values)
+        return bytes(buf)
+
+    return encode
 
 
 # ----------------------------------------------------------------------------- fixed layout

@@ -45,10 +45,11 @@ from spm_runtime.wire import (
     MeasurementDecoder,
     command_message,
     local_measurement,
-    sim_time,
+    message_encoder,
+    stamp_fields,
 )
 from spm_sim import interface
-from spm_sim.interface import CONTROLLER_NODE, MachineId, stamp_parts
+from spm_sim.interface import CONTROLLER_NODE, CONTROLLER_STATUS_TYPE, MachineId, stamp_parts
 from spm_sim.measurement import LocalMeasurement
 from spm_sim.scenario import Scenario, load_scenario
 
@@ -254,24 +255,20 @@ class ControllerNode(Node):
 
     def publish_status(self, m: LocalMeasurement) -> None:
         diag = self.controller.diagnostics()
-        status = ControllerStatus()
-        status.header.stamp = sim_time(m.t)
-        status.machine_index = self.machine
-        status.controller_kind = self.kind
-        status.last_step = m.step
-        status.rejected_inputs = self.controller.rejected_inputs
-        status.estimates = [float(v) for v in diag.get("estimates", [])]
-        status.e_q_tilde = float(diag.get("e_q_tilde", math.nan))
-        status.lyapunov_w = float(diag.get("lyapunov_w", math.nan))
         est = diag.get("estimator", {})
-        status.estimator_kind = str(est.get("kind", ""))
-        status.estimator_state = int(est.get("state", ControllerStatus.ESTIMATOR_NONE))
-        status.e_q_prime_estimate = float(est.get("e_q_prime", diag.get("e_q_prime_used",
-                                                                          math.nan)))
-        status.e_q_prime_std = float(est.get("e_q_prime_std", math.nan))
-        status.estimator_outliers = int(est.get("outliers", 0))
-        status.estimator_resets = int(est.get("resets", 0))
-        self.status_route.publish(status)
+        self.status_route.publish(message_encoder(CONTROLLER_STATUS_TYPE)({
+            **stamp_fields(m.t), "machine_index": self.machine, "controller_kind": self.kind,
+            "last_step": m.step, "rejected_inputs": self.controller.rejected_inputs,
+            "estimates": diag.get("estimates", ()),
+            "e_q_tilde": float(diag.get("e_q_tilde", math.nan)),
+            "lyapunov_w": float(diag.get("lyapunov_w", math.nan)),
+            "estimator_kind": str(est.get("kind", "")),
+            "estimator_state": int(est.get("state", ControllerStatus.ESTIMATOR_NONE)),
+            "e_q_prime_estimate": float(est.get("e_q_prime", diag.get("e_q_prime_used",
+                                                                      math.nan))),
+            "e_q_prime_std": float(est.get("e_q_prime_std", math.nan)),
+            "estimator_outliers": int(est.get("outliers", 0)),
+            "estimator_resets": int(est.get("resets", 0))}))
 
 
 LEAN_FLAG = "--lean"  # before --ros-args; the launcher passes one of these two

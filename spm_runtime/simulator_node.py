@@ -82,8 +82,10 @@ from spm_runtime.wire import (
     event_message,
     fill_measurements,
     measurement_messages,
+    message_encoder,
     sim_time,
-    snapshot_message,
+    snapshot_bytes,
+    stamp_fields,
 )
 from spm_sim import interface
 from spm_sim.events import event_record
@@ -338,18 +340,18 @@ class SimulatorNode(Node):
             self.resent_total += 1
 
     def publish_recorded(self, pub, topic: str, msg) -> None:
-        """Publish a message object; serialized once when it is also recorded."""
+        """Publish a message object or CDR bytes; a message object is serialized once when
+        it is also recorded."""
         if self.recording is None:
             pub.publish(msg)
             return
-        data = serialize_message(msg)
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
         self.recording.write(topic, data)
         pub.publish(data)
 
     def publish_snapshot(self) -> None:
-        snap = self.sim.snapshot()
-        self.publish_recorded(self.snapshot_pub, interface.SNAPSHOT,
-                              snapshot_message(snap, self.board.u_applied, self.sim.machine_buses))
+        self.publish_recorded(self.snapshot_pub, interface.SNAPSHOT, snapshot_bytes(
+            self.sim.snapshot(), self.board.u_applied, self.sim.machine_buses))
 
     def publish_reports(self) -> None:
         """Refused commands and clamped inputs since the last call, as /grid/events."""
@@ -372,23 +374,21 @@ class SimulatorNode(Node):
 
     def publish_status(self, state: int, message: str = "", missed: list[int] | None = None,
                        ready: int | None = None) -> None:
-        status = SimulatorStatus()
-        status.header.stamp = sim_time(self.sim.t)
-        status.state = state
-        status.step = self.sim.step_index
-        status.machines_total = self.m
-        status.machines_ready = int(self.board.answered.sum()) if ready is None else ready
-        status.missed_deadlines = self.board.missed_total
-        status.missed_now = wire_indices(missed or [])
-        status.rejected_now = sorted({int(m) for m in self.board.rejected_now})
-        status.intrusions = self.gate.intrusions
-        status.intruded_now = wire_indices(self.gate.intruded_now)
-        status.clamped = self.gate.clamped
-        status.clamped_now = wire_indices(sorted(set(self.gate.clamped_now)))
-        status.step_wall_ms = self.step_wall_ms
         elapsed = time.monotonic() - self.wall_start
-        status.real_time_factor = self.sim.t / elapsed if elapsed > 0 else 0.0
-        status.message = message
+        status = message_encoder(interface.STATUS_TYPE)({
+            **stamp_fields(self.sim.t), "state": state, "step": self.sim.step_index,
+            "machines_total": self.m,
+            "machines_ready": int(self.board.answered.sum()) if ready is None else ready,
+            "missed_deadlines": self.board.missed_total,
+            "missed_now": wire_indices(missed or []),
+            "rejected_now": sorted({int(m) for m in self.board.rejected_now}),
+            "intrusions": self.gate.intrusions,
+            "intruded_now": wire_indices(self.gate.intruded_now),
+            "clamped": self.gate.clamped,
+            "clamped_now": wire_indices(sorted(set(self.gate.clamped_now))),
+            "step_wall_ms": self.step_wall_ms,
+            "real_time_factor": self.sim.t / elapsed if elapsed > 0 else 0.0,
+            "message": message})
         self.publish_recorded(self.status_pub, interface.STATUS, status)
 
     def host(self, nodes: list[Node]) -> None:

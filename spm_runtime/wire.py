@@ -9,17 +9,31 @@ message object per sample). The bytes are the same spm_msgs types on the wire.
 from __future__ import annotations
 
 import operator
+from collections.abc import Callable
 from dataclasses import fields
 from functools import cache
 from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from spm_msgs.msg import ExcitationCommand, MachineMeasurement, ScenarioEvent, SystemSnapshot
+from spm_msgs.msg import ExcitationCommand, MachineMeasurement, ScenarioEvent
 
 from spm_runtime.auth import NO_RUN_ID, CommandSigner
-from spm_runtime.cdr import FixedLayout, ScalarReader, SchemaError, message_definitions
-from spm_sim.interface import COMMAND_TYPE, MEASUREMENT_TYPE, MachineId, stamp_parts, stamp_seconds
+from spm_runtime.cdr import (
+    FixedLayout,
+    ScalarReader,
+    SchemaError,
+    compile_encoder,
+    message_definitions,
+)
+from spm_sim.interface import (
+    COMMAND_TYPE,
+    MEASUREMENT_TYPE,
+    SNAPSHOT_TYPE,
+    MachineId,
+    stamp_parts,
+    stamp_seconds,
+)
 from spm_sim.measurement import LocalMeasurement, MeasurementSet
 from spm_sim.trajectory import EventRecord
 
@@ -101,23 +115,6 @@ def command_fields(msg: ExcitationCommand) -> tuple[int, int, float, int, bytes,
             bytes(msg.auth_tag))
 
 
-def snapshot_message(snap, u_applied: np.ndarray, machine_buses: np.ndarray) -> SystemSnapshot:
-    """spm_sim.simulator.Snapshot -> SystemSnapshot; u = the input held over the coming step."""
-    msg = SystemSnapshot()
-    msg.header.stamp = sim_time(snap.t)
-    msg.step = snap.step
-    msg.bus_numbers = snap.bus_numbers.astype(np.uint32)
-    msg.machine_buses = machine_buses.astype(np.uint32)
-    for msg_field, value in (("bus_v", snap.bus_v), ("bus_theta", snap.bus_theta),
-                             ("delta", snap.delta), ("omega", snap.omega), ("p_e", snap.p_e),
-                             ("q_e", snap.q_e), ("e_q_prime", snap.e_q_prime),
-                             ("e_d_prime", snap.e_d_prime), ("e_fd", snap.e_fd),
-                             ("u", u_applied)):
-        setattr(msg, msg_field, np.asarray(value, dtype=np.float64))
-    msg.active_event = snap.active_event
-    return msg
-
-
 def event_message(ev: EventRecord) -> ScenarioEvent:
     msg = ScenarioEvent()
     msg.header.stamp = sim_time(ev.t)
@@ -130,6 +127,31 @@ def event_message(ev: EventRecord) -> ScenarioEvent:
 @cache
 def definitions(type_name: str) -> dict[str, str]:
     return message_definitions(type_name)
+
+
+def stamp_fields(t: float) -> dict[str, int]:
+    """Simulation time t (s) as the header stamp's fields of an encoded message."""
+    sec, nanosec = stamp_parts(t)
+    return {STAMP_SEC: sec, STAMP_NANOSEC: nanosec}
+
+
+@cache
+def message_encoder(type_name: str) -> Callable[[dict[str, Any]], bytes]:
+    """Whole messages as CDR bytes, {dotted field path: value} -> bytes: for the messages sent
+    every step besides the lockstep's (snapshot, statuses), whose arrays vary; an rclpy
+    message object of them costs more to build and serialize than the step's plant."""
+    return compile_encoder(type_name, definitions(type_name))
+
+
+def snapshot_bytes(snap, u_applied: np.ndarray, machine_buses: np.ndarray) -> bytes:
+    """spm_sim.simulator.Snapshot -> SystemSnapshot as CDR bytes; u = the input held over the
+    coming step."""
+    return message_encoder(SNAPSHOT_TYPE)({
+        **stamp_fields(snap.t), "step": snap.step, "bus_numbers": snap.bus_numbers,
+        "machine_buses": machine_buses, "bus_v": snap.bus_v, "bus_theta": snap.bus_theta,
+        "delta": snap.delta, "omega": snap.omega, "p_e": snap.p_e, "q_e": snap.q_e,
+        "e_q_prime": snap.e_q_prime, "e_d_prime": snap.e_d_prime, "e_fd": snap.e_fd,
+        "u": u_applied, "active_event": snap.active_event})
 
 
 def _check_slots(type_name: str, slots: tuple[str, ...], known: set[str]) -> None:

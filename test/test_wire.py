@@ -4,6 +4,8 @@ mcap_ros2's (independent), to the values they meant; what rclpy serializes, they
 
 from __future__ import annotations
 
+import functools
+import importlib
 import math
 import struct
 
@@ -11,18 +13,29 @@ import numpy as np
 import pytest
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 from rclpy.serialization import deserialize_message, serialize_message
-from spm_msgs.msg import ExcitationCommand, MachineMeasurement
+from spm_msgs.msg import ExcitationCommand, MachineMeasurement, SystemSnapshot
 
 from spm_runtime.auth import NO_RUN_ID, NO_TAG, RunKeys
-from spm_runtime.cdr import FixedLayout, ScalarReader, message_definitions
-from spm_runtime.mcap_format import DELIMITER, SchemaError, ros2msg_schema
+from spm_runtime.cdr import FixedLayout, ScalarReader, message_definitions, parse_fields
+from spm_runtime.mcap_format import DELIMITER, SchemaError, ros2msg_schema, split_type_name
 from spm_runtime.wire import (
     CommandDecoder,
     CommandEncoder,
     MeasurementDecoder,
     MeasurementEncoder,
+    message_encoder,
+    snapshot_bytes,
 )
-from spm_sim.interface import COMMAND_TYPE, MEASUREMENT_TYPE, MachineId, stamp_parts
+from spm_sim.interface import (
+    COMMAND_TYPE,
+    CONTROLLER_STATUS_TYPE,
+    EVENT_TYPE,
+    MEASUREMENT_TYPE,
+    SNAPSHOT_TYPE,
+    STATUS_TYPE,
+    MachineId,
+    stamp_parts,
+)
 from spm_sim.measurement import LocalMeasurement, MeasurementSet
 
 QUANTITIES = LocalMeasurement.QUANTITIES
@@ -151,3 +164,78 @@ def test_a_layout_needs_every_variable_length_field_and_only_real_fields():
         FixedLayout(MEASUREMENT_TYPE, {})
     with pytest.raises(SchemaError, match="no fields"):
         FixedLayout(MEASUREMENT_TYPE, {"header.frame_id": "x", "voltage": 1.0})
+
+
+INT_RANGES = {"uint8": (0, 2**8), "uint16": (0, 2**16), "uint32": (0, 2**32),
+              "uint64": (0, 2**64), "int32": (-2**31, 2**31), "int64": (-2**63, 2**63)}
+
+
+def random_values(rng: np.random.Generator, texts: dict[str, str], typ: str,
+                  prefix: str = "") -> dict:
+    """Every field of a message type, by dotted path, at random (arrays of 0-118 elements)."""
+    out: dict = {}
+    for f in parse_fields(texts[typ], split_type_name(typ)[0]):
+        path = prefix + f.name
+        if f.type == "string":
+            out[path] = "".join(rng.choice(list("abc é_/Ω"), rng.integers(0, 12)))
+            continue
+        if f.type not in INT_RANGES and f.type not in ("float64", "float32"):
+            out.update(random_values(rng, texts, f.type, path + "."))
+            continue
+        n = None if f.array is None else int(rng.choice([0, 1, 5, 118]))
+        if f.type.startswith("float"):
+            value = rng.standard_normal(n) * 1e3
+        else:
+            low, high = INT_RANGES[f.type]
+            value = rng.integers(low, high, n, dtype=np.uint64 if low == 0 else np.int64)
+        out[path] = value if f.array is not None else np.asarray(value).item()
+    return out
+
+
+def nested(flat: dict) -> dict:
+    out: dict = {}
+    for path, value in flat.items():
+        *parents, name = path.split(".")
+        node = out
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[name] = value.tolist() if isinstance(value, np.ndarray) else value
+    return out
+
+
+@pytest.mark.parametrize("type_name", [SNAPSHOT_TYPE, STATUS_TYPE, CONTROLLER_STATUS_TYPE,
+                                       EVENT_TYPE])
+def test_whole_message_bytes_are_mcap_ros2s_bytes_and_rclpy_reads_the_values(type_name):
+    """Oracles: mcap_ros2's serializer (the same bytes) and rclpy's deserializer (the same
+    values, field by field)."""
+    texts = message_definitions(type_name)
+    schema = ros2msg_schema(type_name)
+    package, _, name = type_name.split("/")
+    message_type = getattr(importlib.import_module(f"{package}.msg"), name)
+    rng = np.random.default_rng(len(type_name))
+    for _ in range(5):
+        values = random_values(rng, texts, type_name)
+        data = message_encoder(type_name)(values)
+        assert data == serialize_dynamic(type_name, schema)[type_name](nested(values))
+        msg = deserialize_message(data, message_type)
+        for path, value in values.items():
+            got = functools.reduce(getattr, path.split("."), msg)
+            if isinstance(value, np.ndarray):
+                assert np.array_equal(np.asarray(got), value), path
+            else:
+                assert got == value, path
+    # left-out fields are their defaults
+    data = message_encoder(type_name)({})
+    assert deserialize_message(data, message_type) == message_type()
+
+
+def test_the_snapshot_sent_each_step_reads_back_as_the_simulators_snapshot():
+    from spm_sim.scenario import load_scenario
+    from spm_sim.simulator import Simulator
+    sim = Simulator(load_scenario("s2_fault_bus1"))
+    snap = sim.snapshot()
+    u = np.linspace(-0.1, 0.1, len(sim.machine_buses))
+    msg = deserialize_message(snapshot_bytes(snap, u, sim.machine_buses), SystemSnapshot)
+    assert msg.step == snap.step and msg.active_event == snap.active_event
+    assert np.array_equal(msg.bus_v, snap.bus_v) and np.array_equal(msg.e_fd, snap.e_fd)
+    assert np.array_equal(msg.machine_buses, sim.machine_buses) and np.array_equal(msg.u, u)
