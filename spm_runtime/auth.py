@@ -24,6 +24,7 @@ and pass ``-p auth.key_file:=run.key`` to the simulator and
 from __future__ import annotations
 
 import argparse
+import hashlib
 import hmac
 import json
 import logging
@@ -34,7 +35,7 @@ import stat
 import struct
 import sys
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from spm_runtime.deployment import DeploymentError, machine_indices
@@ -119,6 +120,33 @@ def command_bytes(machine: int, step: int, u: float, status: int, run_id: bytes)
     return _COMMAND.pack(int(machine), int(step), float(u), int(status)) + bytes(run_id)
 
 
+class Sha256Mac:
+    """HMAC-SHA256 of one key (RFC 2104) with the key's inner and outer SHA-256 states made
+    once: a tag continues copies of them. The same function as ``hmac.digest(key, message,
+    "sha256")`` (test/test_auth.py), for about half its CPU on a command's 43 bytes: OpenSSL 3,
+    behind hmac.digest, looks the MAC algorithm up again on every call (scripts/bench_auth.py).
+    A tag is computed twice per machine and step, by the controller and by the simulator."""
+
+    __slots__ = ("_inner", "_outer")
+    BLOCK = 64  # SHA-256's block size, bytes
+    _IPAD = bytes(b ^ 0x36 for b in range(256))  # translation tables: key XOR ipad / opad
+    _OPAD = bytes(b ^ 0x5C for b in range(256))
+
+    def __init__(self, key: bytes) -> None:
+        if len(key) > self.BLOCK:
+            key = hashlib.sha256(key).digest()
+        key = key.ljust(self.BLOCK, b"\0")
+        self._inner = hashlib.sha256(key.translate(self._IPAD))
+        self._outer = hashlib.sha256(key.translate(self._OPAD))
+
+    def digest(self, message: bytes) -> bytes:
+        inner = self._inner.copy()
+        inner.update(message)
+        outer = self._outer.copy()
+        outer.update(inner.digest())
+        return outer.digest()
+
+
 @dataclass(frozen=True)
 class CommandSigner:
     """One machine's key and the run id: tags commands (controller) and checks them
@@ -126,10 +154,14 @@ class CommandSigner:
 
     key: bytes
     run_id: bytes
+    _mac: Sha256Mac = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_mac", Sha256Mac(self.key))
 
     def tag(self, machine: int, step: int, u: float, status: int) -> bytes:
-        return hmac.digest(self.key, command_bytes(machine, step, u, status, self.run_id),
-                           "sha256")
+        """HMAC-SHA256(key, the command's tagged bytes)."""
+        return self._mac.digest(command_bytes(machine, step, u, status, self.run_id))
 
     def valid(self, machine: int, step: int, u: float, status: int, tag: bytes) -> bool:
         """Whether tag is this run's tag of these fields (constant-time comparison)."""

@@ -227,16 +227,19 @@ class CommandEncoder:
         self.layout = FixedLayout(COMMAND_TYPE, {
             FRAME_ID: machine.name, "machine_index": int(machine), "controller_kind": kind,
             "controller_id": controller_id, RUN_ID: signer.run_id}, definitions(COMMAND_TYPE))
-        _check_slots(COMMAND_TYPE, self.layout.slots, {STAMP_SEC, STAMP_NANOSEC, "step", "u",
-                                                       "status", "rejected_inputs", AUTH_TAG})
+        _check_slots(COMMAND_TYPE, self.layout.slots, set(self.VALUES))
+        self._in_slot_order = operator.itemgetter(*(self.VALUES.index(s)
+                                                    for s in self.layout.slots))
 
-    def encode(self, **values: Any) -> bytes:
-        """values: sec, nanosec (the answered measurement's stamp), step, u, status,
-        rejected_inputs; the tag is computed here."""
-        tag = self.signer.tag(self.machine, values["step"], values["u"], values["status"])
-        named = {STAMP_SEC: values["sec"], STAMP_NANOSEC: values["nanosec"], AUTH_TAG: tag,
-                 **values}
-        return self.layout.encode(*(named[s] for s in self.layout.slots))
+    # encode's values in this order, the tag last
+    VALUES = (STAMP_SEC, STAMP_NANOSEC, "step", "u", "status", "rejected_inputs", AUTH_TAG)
+
+    def encode(self, *, sec: int, nanosec: int, step: int, u: float, status: int,
+               rejected_inputs: int) -> bytes:
+        """sec, nanosec: the answered measurement's stamp; the tag is computed here."""
+        tag = self.signer.tag(self.machine, step, u, status)
+        return self.layout.encode(*self._in_slot_order(
+            (sec, nanosec, step, u, status, rejected_inputs, tag)))
 
 
 class CommandDecoder:

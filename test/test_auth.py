@@ -5,6 +5,7 @@ standard library's HMAC-SHA256 computed here independently (RFC 2104 constructio
 from __future__ import annotations
 
 import hashlib
+import hmac
 import math
 import os
 import struct
@@ -18,6 +19,7 @@ from spm_runtime.auth import (
     KeyFileError,
     MachineKey,
     RunKeys,
+    Sha256Mac,
     command_bytes,
     machine_key_path,
     main,
@@ -53,6 +55,34 @@ def test_machine_keys_and_tags_are_hmac_sha256_of_the_documented_bytes():
                   (8, 301, -0.0123, 1)):
         assert not signer.valid(*other, tag)
     assert not RunKeys.fresh().signer(7).valid(7, 301, -0.0123, 1, tag)  # another run
+
+
+# RFC 4231, section 4: test cases 1, 2 and 6 (HMAC-SHA-256), the last with a key longer
+# than SHA-256's block
+RFC4231 = [
+    (b"\x0b" * 20, b"Hi There",
+     "b0344c61d8db38535ca8afceaf0bf12b881dc200c9833da726e9376c2e32cff7"),
+    (b"Jefe", b"what do ya want for nothing?",
+     "5bdcc146bf60754e6a042426089575c75a003f089d2739839dec58b964ec3843"),
+    (b"\xaa" * 131, b"Test Using Larger Than Block-Size Key - Hash Key First",
+     "60e431591ee0b67f0d8a26aacbf5b77f8e0bc6213728c5140546040f0ee37f54"),
+]
+
+
+@pytest.mark.parametrize(("key", "message", "expected"), RFC4231)
+def test_the_tag_function_is_hmac_sha256_rfc4231_vectors(key, message, expected):
+    assert Sha256Mac(key).digest(message).hex() == expected
+
+
+def test_the_tag_function_is_the_standard_librarys_hmac_for_any_key_and_message():
+    rng = np.random.default_rng(4231)
+    for size in (0, 1, 31, 32, 63, 64, 65, 200):
+        key = rng.bytes(size)
+        mac = Sha256Mac(key)
+        for length in (0, 43, 64, 1000):
+            message = rng.bytes(length)
+            assert mac.digest(message) == hmac.digest(key, message, "sha256")
+            assert mac.digest(message) == mac.digest(message)  # the key's states are reused
 
 
 def test_a_key_file_is_private_and_read_back(tmp_path: Path):
