@@ -8,6 +8,7 @@ import contextlib
 import json
 import logging
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -24,21 +25,41 @@ RESPAWN_MAX = 5  # restarts of one controller in a run (--respawn), then it stay
 
 
 class ForkedProcess:
-    """A controller process forked by the zygote (spm_runtime.zygote), watched by pid."""
+    """A controller process forked by the zygote (spm_runtime.zygote), watched by pid.
+
+    Not the launcher's child, so it cannot be waited for: it is watched through a pidfd
+    (pidfd_open(2), Linux 5.3: readable once the process has terminated, and never another
+    process that got its pid), else by its /proc entry. The launcher looks at its 54 children
+    five times a second; reading /proc/PID/stat each time was two thirds of the launcher's CPU
+    in a profile of a 54-process run."""
 
     def __init__(self, pid: int) -> None:
         self.pid = pid
         self.returncode: int | None = None
+        self._pidfd: int | None = None
+        try:
+            self._pidfd = os.pidfd_open(pid)
+        except ProcessLookupError:  # already gone
+            self.returncode = -1
+        except (AttributeError, OSError):  # no pidfd here: the /proc entry
+            pass
 
     def poll(self) -> int | None:
-        if self.returncode is None:
-            try:
-                state = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-            except (OSError, IndexError):
-                state = "gone"
-            if state in ("Z", "X", "gone"):
-                self.returncode = -1  # the zygote reaps it; its exit code is in its log
+        if self.returncode is None and self._terminated():
+            self.returncode = -1  # the zygote reaps it; its exit code is in its log
+            if self._pidfd is not None:
+                os.close(self._pidfd)
+                self._pidfd = None
         return self.returncode
+
+    def _terminated(self) -> bool:
+        if self._pidfd is not None:
+            return bool(select.select([self._pidfd], [], [], 0)[0])
+        try:
+            state = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            return True
+        return state in ("Z", "X")
 
     def wait(self, timeout: float | None = None) -> int:
         deadline = None if timeout is None else time.monotonic() + timeout
