@@ -227,6 +227,7 @@ def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str
     from any sequence or numpy array in one call. rclpy's deserializer reads what it writes
     back as the message it was given (test/test_wire.py); padding is zeros."""
     writers: list[Callable[[bytearray, dict[str, Any]], None]] = []
+    paths: list[str] = []
 
     def align(buf: bytearray, size: int) -> None:
         rem = (len(buf) - _HEADER) % size
@@ -273,6 +274,8 @@ def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str
             raise SchemaError(f"no definition of {typ} (needed by {type_name})")
         for f in parse_fields(texts[typ], split_type_name(typ)[0]):
             path = prefix + f.name
+            if f.type in _PRIMITIVE_DTYPES or f.type == "string":
+                paths.append(path)
             if f.type in _PRIMITIVE_DTYPES:
                 writers.append(scalar_writer(path, f.type) if f.array is None
                                else array_writer(path, f.type, f.array))
@@ -285,8 +288,11 @@ def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str
                 lay_out(f.type, path + ".")
 
     lay_out(normalize_type_name(type_name), "")
+    known = frozenset(paths)
 
     def encode(values: dict[str, Any]) -> bytes:
+        if not values.keys() <= known:  # a misspelt field would silently be its default
+            raise SchemaError(f"{type_name} has no fields {sorted(values.keys() - known)}")
         buf = bytearray(_ENCAPSULATION_LE)
         for write in writers:
             write(buf, values)

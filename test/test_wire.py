@@ -224,9 +224,11 @@ def test_whole_message_bytes_are_mcap_ros2s_bytes_and_rclpy_reads_the_values(typ
                 assert np.array_equal(np.asarray(got), value), path
             else:
                 assert got == value, path
-    # left-out fields are their defaults
+    # left-out fields are their defaults; a field the type does not have is an error
     data = message_encoder(type_name)({})
     assert deserialize_message(data, message_type) == message_type()
+    with pytest.raises(SchemaError, match="no fields"):
+        message_encoder(type_name)({"header.stamp.sec": 1, "no_such_field": 2.0})
 
 
 def test_the_snapshot_sent_each_step_reads_back_as_the_simulators_snapshot():
