@@ -229,18 +229,13 @@ def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str
     writers: list[Callable[[bytearray, dict[str, Any]], None]] = []
     paths: list[str] = []
 
-    def align(buf: bytearray, size: int) -> None:
-        rem = (len(buf) - _HEADER) % size
-        if rem:
-            buf += bytes(size - rem)
-
     def scalar_writer(path: str, type_name: str) -> Callable:
         packer = struct.Struct("<" + _code(type_name))
         size, default = packer.size, (False if type_name == "bool" else 0)
 
         def write(buf: bytearray, values: dict[str, Any]) -> None:
             if size > 1:
-                align(buf, size)
+                _pad_to(buf, size)
             buf += packer.pack(values.get(path, default))
 
         return write
@@ -248,7 +243,7 @@ def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str
     def string_writer(path: str) -> Callable:
         def write(buf: bytearray, values: dict[str, Any]) -> None:
             data = values.get(path, "").encode("utf-8") + b"\0"
-            align(buf, 4)
+            _pad_to(buf, 4)
             buf += len(data).to_bytes(4, "little") + data
 
         return write
@@ -259,12 +254,12 @@ def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str
         def write(buf: bytearray, values: dict[str, Any]) -> None:
             data = np.asarray(values.get(path, ()), dtype=dtype)
             if count < 0:
-                align(buf, 4)
+                _pad_to(buf, 4)
                 buf += len(data).to_bytes(4, "little")
             elif len(data) != count:
                 raise ValueError(f"{path}: {count} elements expected, got {len(data)}")
             if len(data) and dtype.itemsize > 1:
-                align(buf, dtype.itemsize)
+                _pad_to(buf, dtype.itemsize)
             buf += data.tobytes()
 
         return write
@@ -304,6 +299,14 @@ def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str
 # ----------------------------------------------------------------------------- fixed layout
 _ENCAPSULATION_LE = b"\x00\x01\x00\x00"  # CDR_LE, options 0
 _HEADER = 4
+
+
+def _pad_to(buf: bytearray, size: int) -> None:
+    """Zero padding to the next multiple of size, counted from after the encapsulation
+    header (CDR's alignment rule; the encoders' one copy of it)."""
+    rem = (len(buf) - _HEADER) % size
+    if rem:
+        buf += bytes(size - rem)
 
 
 def message_definitions(type_name: str, resolver: MsgResolver | None = None) -> dict[str, str]:
@@ -349,14 +352,9 @@ class FixedLayout:
         self._compile_reader()
 
     # --- building ------------------------------------------------------------------------
-    def _align(self, size: int) -> None:
-        rem = (len(self._image) - _HEADER) % size
-        if rem:
-            self._image += bytes(size - rem)
-
     def _put(self, code: str, value: Any) -> None:
         size = struct.calcsize("<" + code)
-        self._align(size)
+        _pad_to(self._image, size)
         start = len(self._image)
         self._image += struct.pack("<" + code, value)
         self._constant.append((start, len(self._image)))
@@ -371,7 +369,7 @@ class FixedLayout:
                 continue
             if path not in self._fixed and (code := _slot_code(f)) is not None:
                 size = struct.calcsize("<" + code)
-                self._align(_PRIMITIVE_SIZES[f.type])
+                _pad_to(self._image, _PRIMITIVE_SIZES[f.type])
                 self._slots.append(_Slot(path, code, len(self._image)))
                 self._image += bytes(size)
                 continue

@@ -181,8 +181,7 @@ class MeasurementEncoder:
         self._slots = slots
 
     def encode(self, meas: MeasurementSet) -> list[bytes]:
-        sec, nanosec = stamp_parts(meas.t)
-        common = {STAMP_SEC: sec, STAMP_NANOSEC: nanosec, "step": meas.step}
+        common = {**stamp_fields(meas.t), "step": meas.step}
         template = [common.get(s) for s in self._slots]
         where = [(k, q) for k, q in enumerate(self._quantity) if q is not None]
         rows = np.column_stack([getattr(meas, q) for q in LocalMeasurement.QUANTITIES]).tolist()
