@@ -71,8 +71,10 @@ def connect_routes(simulator: SimulatorNode, controllers: list[ControllerNode]) 
         simulator.measurement_routes[machine.position].connect(node.on_bytes)
         node.command_route.connect(
             lambda data, m=machine: simulator.on_command_bytes(m, data))
+        simulator.routes.append(node.command_route)
         if listener is not None:
             node.status_route.connect(listener.receiver(machine.controller_status_topic))
+            simulator.routes.append(node.status_route)
 
 
 if __name__ == "__main__":

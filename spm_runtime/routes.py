@@ -13,10 +13,19 @@ anything else subscribes too (`ros2 topic echo`, a recorder process, Foxglove), 
 goes through DDS as it would without the route, and the local node takes it from there. Either
 way every subscriber gets every message once. The local node's own DDS subscription stays, so
 the graph (`ros2 node info`) is the same as without routes.
+
+A route looks at the graph (the publisher's matched count, a call into rmw) at most every
+RECHECK_S, and at once after :meth:`Route.recheck` (the simulator's handshake ends with one,
+so a recorder process matched during the handshake gets the run's first message): 108 looks
+per step were about 5 % of a composed run's CPU. A subscriber that matches mid-run therefore
+gets the topic from at most RECHECK_S after its match, as if it had joined that much later;
+one that leaves has the messages of that interval go through DDS, where the local node takes
+them: nobody gets a message twice or misses one it was matched for before the last look.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -25,26 +34,40 @@ from rclpy.serialization import serialize_message
 
 TRANSPORT_PARAMETER = "composed_transport"  # a composed process's choice of:
 TRANSPORTS = ("direct", "dds")  # routes connected, or everything through DDS
+RECHECK_S = 0.05  # how long a route trusts its last look at the graph
 
 
 class Route:
     """A publisher that hands its messages straight to a connected local subscriber."""
 
-    __slots__ = ("local", "publisher")
+    __slots__ = ("alone", "local", "looked_until", "publisher")
 
     def __init__(self, publisher: Publisher) -> None:
         self.publisher = publisher
         self.local: Callable[[bytes], None] | None = None
+        self.alone = False  # at the last look: the local node was the topic's only subscriber
+        self.looked_until = 0.0  # time.monotonic() until which that look holds
 
     def connect(self, callback: Callable[[bytes], None]) -> None:
         """callback: what the local subscriber's raw subscription would call (CDR bytes)."""
         self.local = callback
 
+    def recheck(self) -> None:
+        """Look at the graph again at the next publish."""
+        self.looked_until = 0.0
+
     def publish(self, message: bytes | Any) -> None:
         """To the local subscriber when it is the topic's only one, else through DDS."""
         local = self.local
-        # the local node's own reader is matched too: one subscriber = that node only
-        if local is not None and self.publisher.get_subscription_count() <= 1:
+        if local is not None and self._only_local():
             local(message if isinstance(message, bytes) else serialize_message(message))
         else:
             self.publisher.publish(message)
+
+    def _only_local(self) -> bool:
+        now = time.monotonic()
+        if now >= self.looked_until:
+            # the local node's own reader is matched too: one subscriber = that node only
+            self.alone = self.publisher.get_subscription_count() <= 1
+            self.looked_until = now + RECHECK_S
+        return self.alone

@@ -219,6 +219,7 @@ class SimulatorNode(Node):
         self.measurement_routes = [Route(
             self.create_publisher(MachineMeasurement, machine.measurement_topic,
                                   measurement_qos)) for machine in self.machines]
+        self.routes = list(self.measurement_routes)  # and a composed process's controllers'
         self.operating_point_sent = np.zeros(self.m, dtype=bool)
         self.operating_point_pubs = [
             self.create_publisher(MachineMeasurement, machine.operating_point_topic,
@@ -423,6 +424,8 @@ class SimulatorNode(Node):
             self.publish_reports()
             if self.everyone_ready():
                 self.resent_total = 0
+                for route in self.routes:  # observers matched meanwhile get the first message
+                    route.recheck()
                 return True
             self.resend_unanswered()
         missing = wire_indices(np.flatnonzero(~self.board.answered))
