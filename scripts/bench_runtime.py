@@ -55,6 +55,9 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {
                         "--simulator-loop", "executor"], False),
     "shm": (["--no-record", "--dds-profile", "{shm_profile}"], False),
     "peers-discovery": (["--no-record", "--discovery", "peers"], False),
+    # the same exchange with u = 0 from every controller (kind none): what the AEC law and its
+    # status diagnostics cost the controllers (the argument after the default one wins)
+    "no-control-law": (["--no-record", "--controller", "none"], False),
     "previous-composed": (["--no-record", "--composed"], True),
     "previous-composed+rec": (["--composed"], True),
     "composed": (["--no-record", "--composed"], False),
