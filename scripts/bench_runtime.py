@@ -301,6 +301,7 @@ def report(results: dict[str, list[RunResult]], args: argparse.Namespace) -> str
             f" {max(r.stats['missed_deadlines'] or 0 for r in runs):>6}"
             f" {median([r.stats['pss_mb_per_controller_process'] for r in runs]):>11.1f}")
     lines += recording_costs(results)
+    lines += ratio_spreads(results)
     classes = ("Python main", "DDS receive", "DDS send", "DDS events", "other threads")
     lines += ["", "the same CPU by thread, all processes (µs per step; threads that ended "
               "inside the window are not listed)",
@@ -312,10 +313,29 @@ def report(results: dict[str, list[RunResult]], args: argparse.Namespace) -> str
     return "\n".join(lines)
 
 
+def paired_ratios(runs: list[RunResult], ref: list[RunResult], figure) -> list[float]:
+    """figure(run) / figure(reference run of the same repetition), per repetition."""
+    return [figure(a) / figure(b) for a, b in zip(runs, ref, strict=False) if figure(b)]
+
+
 def paired(runs: list[RunResult], ref: list[RunResult], figure) -> float:
     """Median over repetitions of figure(run) / figure(reference run of the same repetition)."""
-    return median([figure(a) / figure(b) for a, b in zip(runs, ref, strict=False)
-                   if figure(b)])
+    return median(paired_ratios(runs, ref, figure))
+
+
+def ratio_spreads(results: dict[str, list[RunResult]]) -> list[str]:
+    """The range of each configuration's paired CPU ratio: a difference smaller than the
+    spread is the machine's drift, not the configuration's."""
+    out = ["", "paired ratio of the CPU per step to the reference, per repetition (min-max)"]
+    for config, runs in results.items():
+        reference = "composed" if layout_of(config) == "composed" else "new"
+        if config == reference or reference not in results:
+            continue
+        ratios = paired_ratios(runs, results[reference], lambda r: r.cpu_us_per_step["total"])
+        if ratios:
+            out.append(f"{config:<22} x {min(ratios):.2f}-{max(ratios):.2f} against {reference}"
+                       f" ({len(ratios)} pairs)")
+    return out
 
 
 def recording_costs(results: dict[str, list[RunResult]]) -> list[str]:
