@@ -268,6 +268,11 @@ def layout_of(config: str) -> str:
     return "composed" if "composed" in config else "processes"
 
 
+def reference_of(config: str) -> str:
+    """The configuration a paired ratio divides by: the project's design of the same layout."""
+    return "composed" if layout_of(config) == "composed" else "new"
+
+
 def report(results: dict[str, list[RunResult]], args: argparse.Namespace) -> str:
     lines = [f"S2, AEC on all {N_MACHINES} machines, {args.t_end:g} s simulated "
              f"(dt_control 10 ms), {args.repeat} interleaved repetitions, medians",
@@ -290,7 +295,7 @@ def report(results: dict[str, list[RunResult]], args: argparse.Namespace) -> str
 
         steps = median([r.stats["steps_per_s"] for r in runs])
         target = TARGETS[layout_of(config)]
-        ref = results.get("composed" if layout_of(config) == "composed" else "new", [])
+        ref = results.get(reference_of(config), [])
         lines.append(
             f"{config:<22} {cpu('simulator'):>7.0f} {cpu('controller', True):>8.0f} "
             f"{cpu('recorder'):>7.0f} {cpu('launcher'):>7.0f} {cpu('total') / 1e3:>8.2f} "
@@ -328,7 +333,7 @@ def ratio_spreads(results: dict[str, list[RunResult]]) -> list[str]:
     spread is the machine's drift, not the configuration's."""
     out = ["", "paired ratio of the CPU per step to the reference, per repetition (min-max)"]
     for config, runs in results.items():
-        reference = "composed" if layout_of(config) == "composed" else "new"
+        reference = reference_of(config)
         if config == reference or reference not in results:
             continue
         ratios = paired_ratios(runs, results[reference], lambda r: r.cpu_us_per_step["total"])
