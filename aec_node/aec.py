@@ -22,8 +22,7 @@ The output limit acts on u only, not on the adaptation (the paper has no limit).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -62,15 +61,14 @@ def p_coefficient(params: LocalMachineParams) -> float:
     return params.x_d / (params.T_d0_p * params.x_d_p * (params.x_d - params.x_d_p))
 
 
-@dataclass(frozen=True)
-class AecTerms:
-    """Everything eq. (17) evaluates at one sample."""
+class AecTerms(NamedTuple):
+    """Everything eq. (17) evaluates at one sample (a tuple: made 54 times a step)."""
 
     e_q_tilde: float
     v_c: float  # Ṽ_c
     v_s_prime: float  # Ṽ'_s
     phi: tuple[float, float, float, float, float]  # φ1..φ5
-    regressor: np.ndarray  # Y = (Ṽ_c, Ṽ'_s, ω φ3, φ4, φ5)
+    regressor: tuple[float, float, float, float, float]  # Y = (Ṽ_c, Ṽ'_s, ω φ3, φ4, φ5)
     zeta: tuple[float, float]  # Lemma-1 arguments ζ1 = Ẽ_q φ1, ζ2 = Ẽ_q V_t φ2
 
 
@@ -90,9 +88,25 @@ def aec_terms(v_t: float, delta_rel: float, omega: float, e_q_prime: float, eq_v
     zeta2 = e_q_tilde * v_t * phi2
     phi4 = phi1 * math.tanh(zeta1 / mu1)
     phi5 = v_t * phi2 * math.tanh(zeta2 / mu2)
-    regressor = np.array([v_c, v_s_prime, omega * phi3, phi4, phi5])
+    regressor = (v_c, v_s_prime, omega * phi3, phi4, phi5)
     return AecTerms(e_q_tilde, v_c, v_s_prime, (phi1, phi2, phi3, phi4, phi5), regressor,
                     (zeta1, zeta2))
+
+
+def as_estimates(values: Any) -> tuple[float, ...]:
+    """Five estimates (or gains) as a tuple of floats."""
+    out = tuple(float(x) for x in values)
+    if len(out) != N_ESTIMATES:
+        raise ValueError(f"AEC: {N_ESTIMATES} estimates expected, got {len(out)}")
+    return out
+
+
+def dot(a: tuple[float, ...] | list[float], b: tuple[float, ...] | list[float]) -> float:
+    """Σ a_k b_k, in order."""
+    total = 0.0
+    for x, y in zip(a, b, strict=True):
+        total += x * y
+    return total
 
 
 def lemma1_residual(zeta: float, mu: float) -> float:
@@ -112,12 +126,14 @@ class AdaptiveExcitationController(LocalController):
         if a.initial_estimates == "nominal":
             params.require(("x_d", "x_q", "x_d_p", "x_q_p", "T_d0_p", "T_q0_p"),
                            "AEC with nominal initial estimates")
-        self._gains = np.array(a.gains, dtype=float)
-        self._theta0 = self._initial_estimates(params, settings)
-        self.theta_hat = self._theta0.copy()
+        # ϑ̂, ϑ̂(0), Γ, the anchor as tuples of floats: 5 numbers each, updated by 54
+        # controllers a step, cost 3-4x less in plain Python than as numpy arrays
+        self._gains = as_estimates(a.gains)
+        self._theta0 = as_estimates(self._initial_estimates(params, settings))
+        self._theta = self._theta0
         self.tan_alpha_d0 = math.nan
         self.alpha_d0 = math.nan
-        self.anchor = np.full(3, math.nan)
+        self.anchor = (math.nan, math.nan, math.nan)  # V_d0, V_q0, E'_q0 in use
         self._terms: AecTerms | None = None
         self._u_raw = 0.0
         self._u = 0.0
@@ -137,13 +153,22 @@ class AdaptiveExcitationController(LocalController):
             return np.array(a.theta0, dtype=float)
         return np.zeros(N_ESTIMATES)
 
+    @property
+    def theta_hat(self) -> np.ndarray:
+        """The current estimates ϑ̂ (a copy)."""
+        return np.array(self._theta)
+
+    @theta_hat.setter
+    def theta_hat(self, value: Any) -> None:
+        self._theta = as_estimates(value)
+
     def _on_equilibrium(self, eq: Equilibrium) -> None:
         self.alpha_d0 = alpha_d(eq.v_t, eq.delta_rel, eq.p_e, eq.q_e, self.params.x_d_p)
         if abs(math.cos(self.alpha_d0)) < 1e-3:
             raise ValueError(f"AEC: α_d0 = {self.alpha_d0:.4f} rad makes tan α_d0 unbounded")
         self.tan_alpha_d0 = math.tan(self.alpha_d0)
-        self.theta_hat = self._theta0.copy()  # a new equilibrium restarts the adaptation
-        self.anchor = np.array([eq.v_d, eq.v_q, eq.e_q_prime])  # V_d0, V_q0, E'_q0 in use
+        self._theta = self._theta0  # a new equilibrium restarts the adaptation
+        self.anchor = (eq.v_d, eq.v_q, eq.e_q_prime)
 
     def _control(self, m: LocalMeasurement, est: TransientVoltages) -> float:
         eq = self.equilibrium
@@ -153,14 +178,14 @@ class AdaptiveExcitationController(LocalController):
         terms = aec_terms(m.v_t, m.delta_rel, m.omega, est.e_q_prime, v_d0, v_q0, e_q0,
                           self.tan_alpha_d0, a.mu1, a.mu2)
         # u_k from ϑ̂_k (eq. 17: u = -(φ + χ + c1 Ẽ_q))
-        law = -(float(self.theta_hat @ terms.regressor) + a.c1 * terms.e_q_tilde)
+        law = -(dot(self._theta, terms.regressor) + a.c1 * terms.e_q_tilde)
         self._u_raw = a.output_gain * law
         self._u = limit_output(self._u_raw, a.u_max)
         self.samples += 1
         saturated = self._u != self._u_raw
         self.saturated_samples += saturated
         if not (saturated and a.anti_windup == "freeze"):
-            self.theta_hat = self._next_estimates(terms)
+            self._theta = self._next_estimates(terms)
         if a.reanchor_s > 0.0:
             self.anchor = self._next_anchor(m, est.e_q_prime, a.reanchor_s)
         self._terms = terms
@@ -168,24 +193,28 @@ class AdaptiveExcitationController(LocalController):
         self._omega = m.omega
         return self._u
 
-    def _next_anchor(self, m: LocalMeasurement, e_q_prime: float, tau: float) -> np.ndarray:
+    def _next_anchor(self, m: LocalMeasurement, e_q_prime: float, tau: float
+                     ) -> tuple[float, float, float]:
         """The equilibrium in use one sample on: first-order lag towards the measurement."""
         v_d, v_q = dq_voltages(m.v_t, m.delta_rel)
-        now = np.array([v_d, v_q, e_q_prime])
-        return self.anchor + (1.0 - math.exp(-self.dt / tau)) * (now - self.anchor)
+        lag = 1.0 - math.exp(-self.dt / tau)
+        return tuple(a + lag * (now - a) for a, now in zip(self.anchor, (v_d, v_q, e_q_prime),
+                                                            strict=True))
 
-    def _next_estimates(self, terms: AecTerms) -> np.ndarray:
+    def _next_estimates(self, terms: AecTerms) -> tuple[float, ...]:
         """Forward Euler over one sampling period with sample k's right-hand side."""
         a = self.settings.aec
-        rate = self._gains * terms.e_q_tilde * terms.regressor
-        if a.leakage > 0.0:
-            rate = rate - a.leakage * (self.theta_hat - self._theta0)
-        theta = self.theta_hat + self.dt * rate
+        dt, e_q_tilde, sigma = self.dt, terms.e_q_tilde, a.leakage
+        rows = zip(self._theta, self._gains, terms.regressor, self._theta0, strict=True)
+        theta = tuple(th + dt * (g * e_q_tilde * y - sigma * (th - th0)) if sigma > 0.0
+                      else th + dt * (g * e_q_tilde * y) for th, g, y, th0 in rows)
         if a.projection_radius > 0.0:
-            offset = theta - self._theta0
-            norm = float(np.linalg.norm(offset))
+            offset = [th - th0 for th, th0 in zip(theta, self._theta0, strict=True)]
+            norm = math.sqrt(dot(offset, offset))
             if norm > a.projection_radius:
-                theta = self._theta0 + offset * (a.projection_radius / norm)
+                scale = a.projection_radius / norm
+                theta = tuple(th0 + d * scale for th0, d in zip(self._theta0, offset,
+                                                                 strict=True))
         return theta
 
     # --- diagnostics ---------------------------------------------------------------------
@@ -228,13 +257,13 @@ class AdaptiveExcitationController(LocalController):
     def diagnostics(self) -> dict[str, Any]:
         d = super().diagnostics()
         a = self.settings.aec
-        d.update({"estimates": [float(x) for x in self.theta_hat],
+        d.update({"estimates": list(self._theta),
                   "alpha_d0": self.alpha_d0, "u": self._u, "u_unlimited": self._u_raw,
                   "saturated": self._u != self._u_raw})
         terms = self._terms
         if terms is None:
             return d
-        regressor = [float(x) for x in terms.regressor]
+        regressor = list(terms.regressor)
         r1 = lemma1_residual(terms.zeta[0], a.mu1)
         r2 = lemma1_residual(terms.zeta[1], a.mu2)
         d.update({

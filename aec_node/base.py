@@ -125,6 +125,13 @@ def make_eq_prime_source(settings: ControllerSettings, params: LocalMachineParam
 
 def rejection_reason(m: LocalMeasurement, guard: InputGuardSettings) -> str | None:
     """Why a measurement must not be used, or None when it is fine."""
+    if within_guard(m, guard):  # the common case, in one expression (54 times a step)
+        return None
+    return guard_violation(m, guard)
+
+
+def guard_violation(m: LocalMeasurement, guard: InputGuardSettings) -> str | None:
+    """The first of the guard's checks that m fails, in words (None: it passes them all)."""
     if not m.is_finite():
         return "non-finite value"
     if not 0.0 < m.v_t <= guard.v_t_max:
@@ -137,6 +144,16 @@ def rejection_reason(m: LocalMeasurement, guard: InputGuardSettings) -> str | No
         if abs(value) > limit:
             return f"|{name}|={abs(value):g} > {limit:g}"
     return None
+
+
+def within_guard(m: LocalMeasurement, guard: InputGuardSettings) -> bool:
+    """Every quantity finite and inside the guard's ranges. A sum of finite numbers is
+    finite or overflows; one with an infinity or a NaN is not (the limits may be inf)."""
+    power = guard.power_max
+    return (math.isfinite(m.v_t + m.delta_rel + m.omega + m.p_e + m.q_e + m.e_q_prime + m.e_fd)
+            and 0.0 < m.v_t <= guard.v_t_max and abs(m.omega) <= guard.omega_max
+            and abs(m.delta_rel) <= guard.delta_rel_max and abs(m.p_e) <= power
+            and abs(m.q_e) <= power and abs(m.e_q_prime) <= guard.e_q_prime_max)
 
 
 def limit_output(u: float, u_max: float) -> float:

@@ -12,7 +12,12 @@ import numpy as np
 import pytest
 
 from aec_node.aec import KAPPA, aec_terms, alpha_d, nominal_theta_star
-from aec_node.base import LocalMachineParams
+from aec_node.base import (
+    LocalMachineParams,
+    guard_violation,
+    rejection_reason,
+    within_guard,
+)
 from aec_node.controllers import make_controller
 from aec_node.estimators import dq_currents, dq_voltages, solve_transient_voltages
 from aec_node.rnc import pole_placement_gains
@@ -228,6 +233,30 @@ def test_bad_input_holds_output_and_leaves_state(kind, bad):
     twin = started(kind)
     twin.update(measurement(1, e_q=1.13, omega=0.3))
     assert ctrl.update(measurement(3, e_q=1.12)) == twin.update(measurement(3, e_q=1.12))
+
+
+@pytest.mark.parametrize("limits", [{}, {"v_t_max": math.inf, "omega_max": math.inf,
+                                         "power_max": math.inf, "e_q_prime_max": math.inf}])
+def test_the_guards_fast_check_agrees_with_its_checks_in_words(limits):
+    """Self-consistency: the controllers' verdict (rejection_reason: the fast check, then the
+    checks in words) is that of the checks in words alone, and the fast check passes nothing
+    they reject: values at and beyond each limit, infinities, NaN, finite values whose sum
+    overflows (the fast check leaves those to the checks in words); also with infinite limits."""
+    guard = settings_from_dict({"guard": limits}).guard
+    rng = np.random.default_rng(3)
+    special = [0.0, -0.0, 1e-300, 1e308, -1e308, math.inf, -math.inf, math.nan,
+               guard.v_t_max, guard.omega_max, guard.power_max, guard.e_q_prime_max,
+               guard.delta_rel_max, math.nextafter(guard.delta_rel_max, math.inf)]
+    passed = 0
+    for _ in range(4000):
+        values = [float(rng.choice(special)) if rng.random() < 0.15 else
+                  float(rng.normal(0.5, 1.5)) for _ in LocalMeasurement.QUANTITIES]
+        m = LocalMeasurement(1, 1, 0, 0.0, *values)
+        reason = guard_violation(m, guard)
+        assert rejection_reason(m, guard) == reason, m
+        assert reason is None or not within_guard(m, guard), m
+        passed += within_guard(m, guard)
+    assert 100 < passed < 3900  # both sides of the guard were exercised
 
 
 @pytest.mark.parametrize("kind", ["aec", "rnc"])

@@ -77,7 +77,7 @@ def test_reanchor_is_a_first_order_lag_of_the_equilibrium():
 
 def test_without_reanchor_the_equilibrium_stays():
     ctrl = started({})
-    anchor = ctrl.anchor.copy()
+    anchor = ctrl.anchor  # a tuple: replaced, never changed in place
     for k in range(1, 50):
         ctrl.update(measurement(k, e_q=1.2, e_q_prime=1.2))
     assert list(ctrl.anchor) == list(anchor)
