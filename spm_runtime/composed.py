@@ -59,8 +59,9 @@ def transport(simulator: SimulatorNode) -> str:
 
 def connect_routes(simulator: SimulatorNode, controllers: list[ControllerNode]) -> None:
     """Each machine's measurement straight to its controller node, its command straight to
-    the simulator's handler (through the link filters, as from DDS), its status to the
-    simulator's recording; only where both ends speak CDR bytes (wire "bytes")."""
+    the simulator's gate (through the link filters, as from DDS), both as values; its status
+    as CDR bytes to the simulator's recording; only where both ends speak CDR bytes (wire
+    "bytes")."""
     if simulator.wire != "bytes":
         return
     listener = simulator.status_listener
@@ -68,9 +69,9 @@ def connect_routes(simulator: SimulatorNode, controllers: list[ControllerNode]) 
         if node.wire != "bytes":
             continue
         machine = node.machine
-        simulator.measurement_routes[machine.position].connect(node.on_bytes)
+        simulator.measurement_routes[machine.position].connect(node.on_sample)
         node.command_route.connect(
-            lambda data, m=machine: simulator.on_command_bytes(m, data))
+            lambda command, m=machine: simulator.on_own_command(m, command))
         simulator.routes.append(node.command_route)
         if listener is not None:
             node.status_route.connect(listener.receiver(machine.controller_status_topic))

@@ -43,6 +43,7 @@ from spm_runtime.wire import (
     WIRES,
     CommandEncoder,
     MeasurementDecoder,
+    OwnCommand,
     command_message,
     local_measurement,
     message_encoder,
@@ -168,17 +169,28 @@ class ControllerNode(Node):
     def on_bytes(self, data: bytes) -> None:
         """A measurement as CDR bytes (raw subscription): answered with CDR bytes."""
         try:
-            m, run_id = self.decoder.decode(data)
+            sample = self.decoder.decode(data)
         except (ValueError, KeyError, struct.error) as exc:
             self.said_malformed.warning(f"ignored a malformed measurement ({exc})")
             return
+        self.on_sample(sample)
+
+    def on_sample(self, sample: tuple[LocalMeasurement, bytes]) -> None:
+        """A measurement and the run id it carries, decoded or handed over by the simulator
+        node of this process (a direct route): the command goes back the same way, as the
+        simulator's gate reads it (OwnCommand) or as CDR bytes."""
+        m, run_id = sample
         if not self._is_mine(m, run_id):
             return
         u, status = self.controller.update(m)  # a repeated step: the cached answer
-        sec, nanosec = stamp_parts(m.t)
-        self.command_route.publish(self.encoder.encode(
-            sec=sec, nanosec=nanosec, step=m.step, u=u, status=status,
-            rejected_inputs=self.controller.rejected_inputs))
+        rejected = self.controller.rejected_inputs
+
+        def image() -> bytes:
+            sec, nanosec = stamp_parts(m.t)
+            return self.encoder.encode(sec=sec, nanosec=nanosec, step=m.step, u=u,
+                                       status=status, rejected_inputs=rejected)
+
+        self.command_route.send(lambda: OwnCommand(m.step, u, status, image), image)
         self._maybe_status(m)
 
     def on_measurement(self, msg: MachineMeasurement) -> None:

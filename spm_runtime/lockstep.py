@@ -44,11 +44,13 @@ class CommandGate:
     """Admits a machine's commands: only its genuine controller's, for the current step, once.
 
     A command is the genuine one when it names the topic's machine, carries this run's id and
-    a valid tag (spm_runtime.auth). The first valid command of a step is applied, clamped to
-    the machine's input limit; the same tag again is a duplicate (the lockstep re-sends
-    samples, and a controller answers a repeat from its cache); anything else is an intrusion:
-    another machine's index, another run's id, an invalid tag, a second different valid
-    command, a future step, or a step more than REPLAY_WINDOW_STEPS back.
+    a valid tag (spm_runtime.auth), or when it comes from the machine's own controller node in
+    this process (composed runs' direct routes: :meth:`admit_own`, no wire to forge it on).
+    The first genuine command of a step is applied, clamped to the machine's input limit; the
+    same command again (step, u and status: a valid tag is a function of them) is a duplicate
+    (the lockstep re-sends samples, and a controller answers a repeat from its cache); anything
+    else is an intrusion: another machine's index, another run's id, an invalid tag, a second
+    different genuine command, a future step, or a step more than REPLAY_WINDOW_STEPS back.
     """
 
     def __init__(self, keys: RunKeys, limits: np.ndarray,
@@ -60,9 +62,12 @@ class CommandGate:
         self.limits = np.asarray(limits, dtype=float)  # |u| <= limit; inf = none
         self.window = window
         ring = window + 1  # steps current - window .. current
-        self._step_of = [[-1] * self.m for _ in range(ring)]  # ring of admitted tags
-        self._tag_of: list[list[bytes]] = [[b""] * self.m for _ in range(ring)]
-        self._taken: list[bytes | None] = [None] * self.m  # tag taken in the open step
+        # the admitted commands of the window, (u, status) by step slot and machine: a
+        # command and its copies on either path (DDS or a direct route) are one command
+        self._step_of = [[-1] * self.m for _ in range(ring)]
+        self._command_of: list[list[tuple[float, int] | None]] = [[None] * self.m
+                                                                  for _ in range(ring)]
+        self._taken: list[tuple[float, int] | None] = [None] * self.m  # in the open step
         self.intrusions = 0
         self.clamped = 0
         self.intruded_now: list[int] = []  # 0-based positions, this step
@@ -93,32 +98,39 @@ class CommandGate:
             return self._intrusion(j, "run", f"another run's (run id {bytes(run_id).hex()[:8]}..)")
         if not self.signers[j].valid(index, step, u, status, tag):
             return self._intrusion(j, "tag", f"invalid tag (step {step})")
-        tag = bytes(tag)
+        return self.admit_own(j, current, step, u, status)
+
+    def admit_own(self, j: int, current: int, step: int, u: float, status: int) -> Admission:
+        """Verdict on a genuine command for machine position j at step ``current``: one that
+        passed :meth:`admit`'s checks, or that machine j's controller node of this process
+        handed over directly."""
         if step > current:
             return self._intrusion(j, "future", f"valid tag for a future step {step}")
         if step < current - self.window:
             return self._intrusion(j, "replay", f"replay of step {step}")
+        command = (u, status)
         taken = self._taken[j] if step == current else self._admitted(j, step)
-        if taken == tag:
+        if taken == command:
             return Admission(Verdict.DUPLICATE)
         if taken is not None:
             return self._intrusion(j, "second", f"a second, different valid command for step "
                                               f"{step}")
         if not math.isfinite(u):
-            return Admission(Verdict.REFUSED, reason=f"non-finite u from machine {int(machine)}")
-        self._remember(j, step, tag)
+            return Admission(Verdict.REFUSED,
+                             reason=f"non-finite u from machine {int(MachineId.from_position(j))}")
+        self._remember(j, step, command)
         if step == current:
-            self._taken[j] = tag
+            self._taken[j] = command
             return Admission(Verdict.APPLY, self._clamp(j, u, step))
         return Admission(Verdict.LATE, self._clamp(j, u, step))
 
-    def _admitted(self, j: int, step: int) -> bytes | None:
+    def _admitted(self, j: int, step: int) -> tuple[float, int] | None:
         slot = step % len(self._step_of)
-        return self._tag_of[slot][j] if self._step_of[slot][j] == step else None
+        return self._command_of[slot][j] if self._step_of[slot][j] == step else None
 
-    def _remember(self, j: int, step: int, tag: bytes) -> None:
+    def _remember(self, j: int, step: int, command: tuple[float, int]) -> None:
         slot = step % len(self._step_of)
-        self._step_of[slot][j], self._tag_of[slot][j] = step, tag
+        self._step_of[slot][j], self._command_of[slot][j] = step, command
 
     def _intrusion(self, j: int, kind: str, why: str) -> Admission:
         """Counted every time; reported once per machine, kind and step (a flood of one kind

@@ -14,6 +14,12 @@ goes through DDS as it would without the route, and the local node takes it from
 way every subscriber gets every message once. The local node's own DDS subscription stays, so
 the graph (`ros2 node info`) is the same as without routes.
 
+What the local node's callback receives is what the sender hands over: CDR bytes from
+:meth:`Route.publish`; from :meth:`Route.send`, the value the bytes would carry (the lockstep's
+measurement and command: rclcpp's intra-process delivery hands over the message itself, not
+its serialization), so a composed step makes no CDR image, tag or decode for a topic nobody
+else reads. :meth:`Route.send` takes both as functions and calls only the one it needs.
+
 A route looks at the graph (the publisher's matched count, a call into rmw) at most every
 RECHECK_S, and at once after :meth:`Route.recheck` (the simulator's handshake ends with one,
 so a recorder process matched during the handshake gets the run's first message): 108 looks
@@ -48,8 +54,10 @@ class Route:
         self.alone = False  # at the last look: the local node was the topic's only subscriber
         self.looked_until = 0.0  # time.monotonic() until which that look holds
 
-    def connect(self, callback: Callable[[bytes], None]) -> None:
-        """callback: what the local subscriber's raw subscription would call (CDR bytes)."""
+    def connect(self, callback: Callable[[Any], None]) -> None:
+        """callback: what the local subscriber would do with a message: with CDR bytes (what
+        its raw subscription would call) for a route its sender publishes, with the value
+        for one it sends (:meth:`send`)."""
         self.local = callback
 
     def recheck(self) -> None:
@@ -63,6 +71,15 @@ class Route:
             local(message if isinstance(message, bytes) else serialize_message(message))
         else:
             self.publisher.publish(message)
+
+    def send(self, value: Callable[[], Any], message: Callable[[], bytes | Any]) -> None:
+        """value() to the local subscriber when it is the topic's only one, else message()
+        (its CDR bytes or message object) through DDS."""
+        local = self.local
+        if local is not None and self._only_local():
+            local(value())
+        else:
+            self.publisher.publish(message())
 
     def _only_local(self) -> bool:
         now = time.monotonic()

@@ -54,6 +54,7 @@ from spm_runtime.exit_codes import (
 )
 from spm_runtime.links import run_links
 from spm_runtime.lockstep import (
+    Admission,
     CommandBoard,
     CommandGate,
     Pacing,
@@ -78,6 +79,8 @@ from spm_runtime.wire import (
     WIRES,
     CommandDecoder,
     MeasurementEncoder,
+    OutgoingSample,
+    OwnCommand,
     command_fields,
     event_message,
     fill_measurements,
@@ -164,7 +167,8 @@ class SimulatorNode(Node):
         self.measurement_msgs = measurement_messages(self.sim.machine_buses, self.keys.run_id)
         self.encoder = MeasurementEncoder(self.sim.machine_buses, self.keys.run_id)
         self.command_decoders = [CommandDecoder() for _ in self.machines]
-        self.sent: list[bytes | MachineMeasurement] = []  # this step's samples, to re-send
+        # this step's samples, to re-send: CDR images made when needed, or message objects
+        self.sent: OutgoingSample | list[MachineMeasurement] = []
         self.resent_total = 0
         self.recorded_step = -1
         self.events_published = 0
@@ -273,12 +277,28 @@ class SimulatorNode(Node):
             self.recording.write_command(machine.position, serialize_message(msg))
         self.take_command(machine, *command_fields(msg))
 
+    def on_own_command(self, machine: MachineId, command: OwnCommand) -> None:
+        """A command handed over by this machine's controller node of this process (composed
+        runs' direct routes: spm_runtime.routes), through the link filters."""
+        self.links.pass_message("command", machine.position, self.sim.step_index,
+                                lambda: self.take_own_command(machine, command))
+
+    def take_own_command(self, machine: MachineId, command: OwnCommand) -> None:
+        step, u, status, image = command
+        if self.recording is not None:  # the bytes it would have published: recorded alike
+            self.recording.write_command(machine.position, image())
+        self.apply(machine, self.gate.admit_own(machine.position, self.sim.step_index, step, u,
+                                                status))
+
     def take_command(self, machine: MachineId, index: int, step: int, u: float, status: int,
                      run_id: bytes, tag: bytes) -> None:
         """Command received on this machine's topic: taken only when the gate admits it (the
         genuine controller's, for this step, first copy; u within the plant's limit)."""
-        admission = self.gate.admit(machine.position, self.sim.step_index, index, step, u,
-                                    status, run_id, tag)
+        self.apply(machine, self.gate.admit(machine.position, self.sim.step_index, index, step,
+                                            u, status, run_id, tag))
+
+    def apply(self, machine: MachineId, admission: Admission) -> None:
+        """What the gate's verdict on a command means for this step's input."""
         if admission.verdict is Verdict.APPLY:
             self.board.accept(machine.position, admission.u)
         elif admission.verdict is Verdict.LATE and self.mode == "realtime":
@@ -299,24 +319,32 @@ class SimulatorNode(Node):
         sample = self.sensors.apply(self.sim.measurements())  # the same call as in-process
         meas = sample.measurements
         if self.wire == "bytes":
-            self.sent = self.encoder.encode(meas)
+            self.sent = OutgoingSample(self.encoder, meas)
         else:
             fill_measurements(self.measurement_msgs, meas)
             self.sent = list(self.measurement_msgs)
         record = self.recording is not None and self.recorded_step != meas.step
         self.recorded_step = meas.step  # step 0 is sent again when the run starts
         for j in np.flatnonzero(sample.delivered):
-            data = self.sent[j]
             if record:
+                data = self.sent[j]
                 self.recording.write_measurement(j, data if isinstance(data, bytes)
                                                  else serialize_message(data))
-            self.send(j, data)
+            self.send(j)
         self.publish_operating_points(sample.delivered)
         self.board.skip(np.flatnonzero(~sample.delivered))
 
-    def send(self, j: int, sample: bytes | MachineMeasurement) -> None:
-        self.links.pass_message("measurement", j, self.sim.step_index,
-                                lambda: self.measurement_routes[j].publish(sample))
+    def send(self, j: int) -> None:
+        """Machine j's sample of this step, through the link filters: on a direct route the
+        values, else its bytes or message object."""
+        sent, route = self.sent, self.measurement_routes[j]
+        if isinstance(sent, OutgoingSample):
+            def deliver() -> None:
+                route.send(lambda: sent.local(j), lambda: sent[j])
+        else:
+            def deliver() -> None:
+                route.publish(sent[j])
+        self.links.pass_message("measurement", j, self.sim.step_index, deliver)
 
     def publish_operating_points(self, delivered: np.ndarray) -> None:
         """Each machine's first delivered sample (step 0 unless the sensors dropped it: the
@@ -337,7 +365,7 @@ class SimulatorNode(Node):
         machines = self.board.awaited_unanswered() if awaited_only else \
             np.flatnonzero(~self.board.answered)
         for j in machines:
-            self.send(j, self.sent[j])
+            self.send(j)
             self.resent_total += 1
 
     def publish_recorded(self, pub, topic: str, msg) -> None:

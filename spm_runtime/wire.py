@@ -12,7 +12,7 @@ import operator
 from collections.abc import Callable
 from dataclasses import fields
 from functools import cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -172,6 +172,9 @@ class MeasurementEncoder:
                                            "bus": int(bus), RUN_ID: bytes(run_id)},
                         definitions(MEASUREMENT_TYPE))
             for m, bus in zip(MachineId.all(len(buses)), buses, strict=True)]
+        self.run_id = bytes(run_id)
+        self.heads = [(int(m), int(bus)) for m, bus in zip(MachineId.all(len(buses)), buses,
+                                                           strict=True)]
         slots = self.layouts[0].slots
         _check_slots(MEASUREMENT_TYPE, slots,
                      {STAMP_SEC, STAMP_NANOSEC, "step", *LocalMeasurement.QUANTITIES})
@@ -191,6 +194,33 @@ class MeasurementEncoder:
                 template[k] = row[q]
             out.append(layout.encode(*template))
         return out
+
+
+class OutgoingSample:
+    """One step's measurements as the simulator sends them, each made when first needed:
+    every machine's CDR bytes (``sample[j]``; all encoded at once), or for a controller node
+    of this process on a direct route (spm_runtime.routes) ``local(j)``, the (LocalMeasurement,
+    run id) that MeasurementDecoder reads from those bytes: the same values, the time the
+    stamp's (rounded to ns)."""
+
+    def __init__(self, encoder: MeasurementEncoder, meas: MeasurementSet) -> None:
+        self.encoder, self.meas = encoder, meas
+        self._images: list[bytes] | None = None
+        self._rows: list[list[float]] | None = None
+        self._t = stamp_seconds(*stamp_parts(meas.t))
+
+    def __getitem__(self, j: int) -> bytes:
+        if self._images is None:
+            self._images = self.encoder.encode(self.meas)
+        return self._images[j]
+
+    def local(self, j: int) -> tuple[LocalMeasurement, bytes]:
+        if self._rows is None:
+            self._rows = np.column_stack([getattr(self.meas, q)
+                                          for q in LocalMeasurement.QUANTITIES]).tolist()
+        machine, bus = self.encoder.heads[j]
+        return LocalMeasurement(machine, bus, self.meas.step, self._t,
+                                *self._rows[j]), self.encoder.run_id
 
 
 class MeasurementDecoder:
@@ -239,6 +269,17 @@ class CommandEncoder:
         tag = self.signer.tag(self.machine, step, u, status)
         return self.layout.encode(*self._in_slot_order(
             (sec, nanosec, step, u, status, rejected_inputs, tag)))
+
+
+class OwnCommand(NamedTuple):
+    """A command as a controller node hands it to the simulator node of its own process on a
+    direct route (spm_runtime.routes): the values its CDR bytes would carry that the
+    simulator's gate uses, and how to make those bytes (tag included) when it records."""
+
+    step: int
+    u: float
+    status: int
+    image: Callable[[], bytes]
 
 
 class CommandDecoder:

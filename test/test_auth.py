@@ -191,6 +191,30 @@ def test_anything_but_the_genuine_command_of_the_step_is_an_intrusion(case):
     assert kind == interface.EVENT_INTRUSION and j == 1 and "machine 2" in text
 
 
+def test_a_command_handed_over_directly_is_one_command_with_its_tagged_copies():
+    """Composed runs' direct routes (admit_own: no tag, the node is in the process) and DDS
+    (admit: tagged) can both carry a machine's commands within a step, when an observer comes
+    or goes: the copies of one command are duplicates on either path, a different one is an
+    intrusion, and the step checks hold for handed-over commands too."""
+    g, keys = gate()
+    g.open_step()
+    assert g.admit_own(1, 10, 10, 0.05, 0).verdict is Verdict.APPLY
+    assert g.admit_own(1, 10, 10, 0.05, 0).verdict is Verdict.DUPLICATE
+    assert g.admit(1, 10, *command(keys, 2, 10, 0.05)).verdict is Verdict.DUPLICATE
+    g.open_step()  # step 11: taken through DDS first, its handed-over copy is a duplicate
+    assert g.admit(1, 11, *command(keys, 2, 11, 0.04)).verdict is Verdict.APPLY
+    assert g.admit_own(1, 11, 11, 0.04, 0).verdict is Verdict.DUPLICATE
+    assert g.admit_own(1, 11, 10, 0.05, 0).verdict is Verdict.DUPLICATE  # step 10's, late
+    assert g.intrusions == 0
+    assert g.admit_own(1, 11, 11, 0.04, 1).verdict is Verdict.INTRUSION  # another status
+    assert g.admit_own(1, 11, 12, 0.04, 0).verdict is Verdict.INTRUSION  # a future step
+    assert g.admit_own(1, 11, 11 - REPLAY_WINDOW_STEPS - 1, 0.0, 0).verdict is \
+        Verdict.INTRUSION
+    assert g.admit_own(2, 11, 11, math.nan, 0).verdict is Verdict.REFUSED
+    assert g.admit_own(2, 11, 11, -1.0, 0).u == -0.1  # clamped to the limit
+    assert g.intrusions == 3
+
+
 def test_a_recent_earlier_step_is_a_late_answer_and_u_beyond_the_limit_is_clamped():
     g, keys = gate(limit=0.1)
     g.open_step()

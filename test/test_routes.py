@@ -1,7 +1,8 @@
 """spm_runtime.routes with real rclpy: a route delivers to its local subscriber directly while
-that is the topic's only subscriber, through DDS once another one is matched (after a look at
-the graph), and directly again when it has left. Run in a process of its own (its own DDS
-participant on the test's random domain): this file is also the probe."""
+that is the topic's only subscriber (the bytes published, or the value sent), through DDS once
+another one is matched (after a look at the graph), and directly again when it has left. Run
+in a process of its own (its own DDS participant on the test's random domain): this file is
+also the probe."""
 
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ def probe() -> dict[str, list[str]]:
     local_node.create_subscription(MachineMeasurement, TOPIC,
                                    lambda _: seen.append("dds-local"), qos, raw=True)
     route = Route(local_node.create_publisher(MachineMeasurement, TOPIC, qos))
-    route.connect(lambda _: seen.append("direct"))
+    route.connect(lambda got: seen.append("direct" if got == data else f"direct {got}"))
     data = rclpy.serialization.serialize_message(MachineMeasurement())
 
     def matched(count: int) -> None:
@@ -42,25 +43,32 @@ def probe() -> dict[str, list[str]]:
             assert time.monotonic() < deadline, f"never {count} subscriber(s) matched"
             executor.spin_once(timeout_sec=0.05)
 
-    def publish() -> list[str]:
+    def publish(send: bool) -> list[str]:
         seen.clear()
         route.recheck()
-        route.publish(data)
+        if send:  # the value to a local subscriber, its bytes made only for DDS
+            route.send(lambda: "value", lambda: data)
+        else:
+            route.publish(data)
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         return sorted(seen)
 
-    reached = {}
+    def both(state: str) -> None:
+        reached[state] = publish(send=False)
+        reached[state + ", sent"] = publish(send=True)
+
+    reached: dict[str, list[str]] = {}
     matched(1)
-    reached["alone"] = publish()
+    both("alone")
     observer = observer_node.create_subscription(
         MachineMeasurement, TOPIC, lambda _: seen.append("observer"), qos, raw=True)
     matched(2)
-    reached["observed"] = publish()
+    both("observed")
     observer_node.destroy_subscription(observer)
     matched(1)
-    reached["alone again"] = publish()
+    both("alone again")
     rclpy.shutdown()
     return reached
 
@@ -70,8 +78,10 @@ def test_a_route_goes_direct_alone_and_through_dds_when_observed(ros_env):
                             text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-3000:]
     reached = json.loads(result.stdout.strip().splitlines()[-1])
-    assert reached == {"alone": ["direct"], "observed": ["dds-local", "observer"],
-                       "alone again": ["direct"]}
+    assert reached == {"alone": ["direct"], "alone, sent": ["direct value"],
+                       "observed": ["dds-local", "observer"],
+                       "observed, sent": ["dds-local", "observer"],
+                       "alone again": ["direct"], "alone again, sent": ["direct value"]}
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from spm_runtime.wire import (
     CommandEncoder,
     MeasurementDecoder,
     MeasurementEncoder,
+    OutgoingSample,
     message_encoder,
     snapshot_bytes,
 )
@@ -93,6 +94,27 @@ def test_the_controller_reads_the_simulators_bytes_and_anybodys_messages():
     assert decoder.reader.learnt == 2  # each sender's layout learnt once
     decoder.decode(serialize_message(msg))
     assert decoder.reader.learnt == 2
+
+
+@pytest.mark.parametrize("t", [0.17, 12.345678901234, 1e-10])  # times a ns stamp rounds
+def test_a_sample_handed_over_directly_is_what_its_bytes_decode_to(t):
+    """Composed runs' direct routes hand a controller node OutgoingSample.local(j) instead of
+    the bytes: the same (LocalMeasurement, run id), bit for bit, NaN and infinities too."""
+    rng = np.random.default_rng(5)
+    meas = measurement_set(rng, 54, step=17, t=t)
+    meas.omega[3], meas.e_fd[4], meas.p_e[5] = math.nan, math.inf, -0.0
+    run_id = RunKeys.fresh().run_id
+    sample = OutgoingSample(MeasurementEncoder(meas.buses, run_id), meas)
+    decoder = MeasurementDecoder()
+    for j in range(54):
+        handed, handed_run = sample.local(j)
+        decoded, decoded_run = decoder.decode(sample[j])
+        assert handed_run == decoded_run == run_id
+        assert struct.pack("<3qd7d", handed.machine_index, handed.bus, handed.step, handed.t,
+                           *(getattr(handed, q) for q in QUANTITIES)) == struct.pack(
+            "<3qd7d", decoded.machine_index, decoded.bus, decoded.step, decoded.t,
+            *(getattr(decoded, q) for q in QUANTITIES))
+        assert type(handed.machine_index) is type(decoded.machine_index) is int
 
 
 def test_command_bytes_decode_with_rclpy_and_the_simulator_reads_them():
