@@ -109,6 +109,40 @@ def dot(a: tuple[float, ...] | list[float], b: tuple[float, ...] | list[float]) 
     return total
 
 
+class LyapunovWeights(NamedTuple):
+    """One machine's constant weights of the W and Ξ' terms (NaN: a parameter not given)."""
+
+    kinetic: float  # H/ω_s of W's ω² (the paper's H is 2H: H_paper ω²/(2ω_s) = H ω²/ω_s)
+    damping: float  # D/ω_s of Ξ''s ω²
+    e_q: float  # x_d / (2 x'_d x''_d) of W's Ẽ_q²
+    xi_e_q: float  # p (x_d/x'_d + c1) of Ξ''s Ẽ_q²
+    xi_e_d: float  # x_q² / (T'_q0 x'_q² (x_q - x'_q)) of Ξ''s Ẽ'_d² (NaN: no such term)
+    theta: float  # p/2 of W's Σ ϑ̃²
+    theta_star: tuple[float, ...]  # the nominal ϑ*
+
+
+def lyapunov_weights(p: LocalMachineParams, c1: float) -> LyapunovWeights:
+    """The weights, once per controller: W needs x_d, x'_d, T'_d0 (else all NaN but the
+    kinetic term); the Ẽ'_d term of Ξ' needs x_q > x'_q and T'_q0."""
+    nan = math.nan
+    kinetic = p.H / OMEGA_S if math.isfinite(p.H) else nan
+    try:
+        p.require(("x_d", "x_d_p", "T_d0_p"), "W terms")
+        x_d2 = p.x_d - p.x_d_p
+        pc = p_coefficient(p)
+        e_q, xi_e_q = p.x_d / (2.0 * p.x_d_p * x_d2), pc * (p.x_d / p.x_d_p + c1)
+    except (ValueError, ZeroDivisionError):
+        return LyapunovWeights(kinetic, nan, nan, nan, nan, nan, (nan,) * N_ESTIMATES)
+    xi_e_d = nan
+    if all(math.isfinite(v) and v > 0 for v in (p.x_q, p.x_q_p, p.T_q0_p)) and p.x_q > p.x_q_p:
+        xi_e_d = p.x_q ** 2 / (p.T_q0_p * p.x_q_p ** 2 * (p.x_q - p.x_q_p))
+    try:
+        theta_star = tuple(nominal_theta_star(p).tolist())
+    except (ZeroDivisionError, ValueError):
+        theta_star = (nan,) * N_ESTIMATES
+    return LyapunovWeights(kinetic, p.D / OMEGA_S, e_q, xi_e_q, xi_e_d, 0.5 * pc, theta_star)
+
+
 def lemma1_residual(zeta: float, mu: float) -> float:
     """|ζ| - ζ tanh(ζ/μ), in [0, κ μ] by Lemma 1."""
     return abs(zeta) - zeta * math.tanh(zeta / mu)
@@ -139,6 +173,7 @@ class AdaptiveExcitationController(LocalController):
         self._u = 0.0
         self._omega = 0.0
         self._est: TransientVoltages | None = None
+        self._weights = lyapunov_weights(params, a.c1)
         self.samples = 0  # control samples computed
         self.saturated_samples = 0  # ... of which |u| was limited to u_max
         super().__init__(params, settings, dt)
@@ -224,35 +259,17 @@ class AdaptiveExcitationController(LocalController):
         NaN where a nominal parameter needed for the term is not given. ϑ̃ uses the nominal
         ϑ* (ϑ4*, ϑ5* taken as 0: λ1, λ2 are unknown).
         """
-        p = self.params
-        a = self.settings.aec
-        out = {"w_kinetic": math.nan, "w_e_q": math.nan, "w_theta": math.nan,
-               "xi_prime": math.nan}
-        # Paper's H is 2H of the usual inertia constant: H_paper ω²/(2ω_s) = H ω²/ω_s.
-        if math.isfinite(p.H):
-            out["w_kinetic"] = p.H * omega * omega / OMEGA_S
-        try:
-            p.require(("x_d", "x_d_p", "T_d0_p"), "W terms")
-        except ValueError:
-            return out
-        x_d2 = p.x_d - p.x_d_p
-        pc = p_coefficient(p)
+        w = self._weights
         e2 = terms.e_q_tilde ** 2
-        out["w_e_q"] = p.x_d / (2.0 * p.x_d_p * x_d2) * e2
-        xi = p.D * omega * omega / OMEGA_S + pc * (p.x_d / p.x_d_p + a.c1) * e2
-        eq = self.equilibrium
-        est = self._est
+        omega2 = omega * omega
+        xi = w.damping * omega2 + w.xi_e_q * e2
+        eq, est = self.equilibrium, self._est
         e_d_tilde = est.e_d_prime - eq.e_d_prime if eq is not None and est else math.nan
-        if math.isfinite(e_d_tilde) and all(math.isfinite(v) and v > 0 for v in
-                                            (p.x_q, p.x_q_p, p.T_q0_p)) and p.x_q > p.x_q_p:
-            xi += p.x_q ** 2 / (p.T_q0_p * p.x_q_p ** 2 * (p.x_q - p.x_q_p)) * e_d_tilde ** 2
-        out["xi_prime"] = xi
-        try:
-            theta_star = nominal_theta_star(p)
-            out["w_theta"] = 0.5 * pc * float(np.sum((self.theta_hat - theta_star) ** 2))
-        except (ZeroDivisionError, ValueError):
-            pass
-        return out
+        if not math.isnan(w.xi_e_d) and math.isfinite(e_d_tilde):
+            xi += w.xi_e_d * e_d_tilde ** 2
+        offset = [th - star for th, star in zip(self._theta, w.theta_star, strict=True)]
+        return {"w_kinetic": w.kinetic * omega2, "w_e_q": w.e_q * e2,
+                "w_theta": w.theta * dot(offset, offset), "xi_prime": xi}
 
     def diagnostics(self) -> dict[str, Any]:
         d = super().diagnostics()

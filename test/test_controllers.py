@@ -6,6 +6,7 @@ the pole-placement characteristic polynomial, Lemma 1 of the paper.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -184,6 +185,41 @@ def test_aec_output_limit():
     assert ctrl.diagnostics()["u_unlimited"] == pytest.approx(-1.0)
     u, _ = ctrl.update(measurement(2, e_q=0.9))
     assert u == 0.1
+
+
+@pytest.mark.parametrize("params", [PARAMS, replace(PARAMS, x_q_p=PARAMS.x_q * 1.01),
+                                    replace(PARAMS, H=math.nan, T_d0_p=math.nan)])
+def test_lyapunov_terms_are_the_nomenclatures_formulas(params):
+    """W = H ω²/ω_s + x_d/(2 x'_d x''_d) Ẽ_q² + (p/2) Σ (ϑ̂ - ϑ*)² and Ξ' = D ω²/ω_s
+    + p (x_d/x'_d + c1) Ẽ_q² + x_q²/(T'_q0 x'_q² (x_q - x'_q)) Ẽ'_d² (that term only with
+    x_q > x'_q), written out here from the nomenclature; NaN where a parameter is not given."""
+    c1 = 5.0
+    ctrl = started("aec", {"aec": {"c1": c1}}, p=params)
+    omega = 0.7
+    ctrl.update(measurement(1, e_d=0.31, e_q=1.13, omega=omega, p=params))
+    ctrl.update(measurement(2, e_d=0.29, e_q=1.16, omega=omega, p=params))
+    d = ctrl.diagnostics()
+    e_q, e_d = d["e_q_tilde"], 0.29 - 0.35
+    x_d, x_dp, x_d2 = params.x_d, params.x_d_p, params.x_d - params.x_d_p
+    pc = x_d / (params.T_d0_p * x_dp * x_d2)
+    theta_star = [x_d2 / x_dp, params.x_q * params.T_d0_p * x_d2
+                  / (x_d * params.T_q0_p * params.x_q_p), params.T_d0_p * x_d2 / x_d, 0.0, 0.0]
+    w_theta = pc / 2 * sum((a - b) ** 2 for a, b in zip(d["estimates"], theta_star,
+                                                         strict=True))
+    xi = params.D * omega ** 2 / OMEGA_S + pc * (x_d / x_dp + c1) * e_q ** 2
+    if params.x_q > params.x_q_p:
+        xi += params.x_q ** 2 / (params.T_q0_p * params.x_q_p ** 2
+                                 * (params.x_q - params.x_q_p)) * e_d ** 2
+    expected = {"w_kinetic": params.H * omega ** 2 / OMEGA_S,
+                "w_e_q": x_d / (2 * x_dp * x_d2) * e_q ** 2, "w_theta": w_theta,
+                "xi_prime": xi}
+    if not math.isfinite(params.T_d0_p):
+        expected.update(w_e_q=math.nan, w_theta=math.nan, xi_prime=math.nan)
+    for name, value in expected.items():
+        assert d[name] == pytest.approx(value, rel=1e-12, nan_ok=True), name
+    assert d["lyapunov_w"] == pytest.approx(
+        expected["w_kinetic"] + expected["w_e_q"] + expected["w_theta"], rel=1e-12,
+        nan_ok=True)
 
 
 def test_nominal_estimates_are_the_rederived_theta_star():
