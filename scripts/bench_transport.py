@@ -123,11 +123,31 @@ def rclpy_round_trips(peers: int, rounds: int) -> dict[str, float]:
                                      raw=True) for k in range(peers)]
     loop = TakeLoop()
     loop.add_node(node)
+
+    stopped = []
+
+    def stop() -> None:
+        """Every peer ended (killed if it does not end on SIGTERM), whatever happened."""
+        if stopped:
+            return
+        stopped.append(True)
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
     deadline = time.monotonic() + 120
     while not all(p.get_subscription_count() and s.get_publisher_count()
                   for p, s in zip(pubs, subs, strict=True)):
         loop.spin_once(timeout_sec=0.1)
         if time.monotonic() > deadline:
+            stop()
             raise SystemExit("rclpy: the peers were not all discovered in 120 s")
 
     def one_round() -> None:
@@ -138,18 +158,13 @@ def rclpy_round_trips(peers: int, rounds: int) -> dict[str, float]:
         while answered[0] < peers and time.monotonic() < give_up:
             loop.spin_once(timeout_sec=0.05)
 
-    for _ in range(20):
-        one_round()
-
-    def stop() -> None:
-        for proc in procs:
-            proc.terminate()
-        for proc in procs:
-            proc.wait(timeout=30)
-        node.destroy_node()
-        rclpy.try_shutdown()
-
-    return measure(one_round, rounds, [p.pid for p in procs], stop)
+    try:
+        for _ in range(20):
+            one_round()
+        return measure(one_round, rounds, [p.pid for p in procs], stop)
+    except BaseException:  # Ctrl-C or an error mid-run: no peer left behind
+        stop()
+        raise
 
 
 # ----------------------------------------------------------------------------- common
