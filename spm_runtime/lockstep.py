@@ -28,7 +28,7 @@ REPLAY_WINDOW_STEPS = 16
 class Verdict(Enum):
     APPLY = "apply"  # the first valid command of the current step: take it
     LATE = "late"  # a valid answer to a recent earlier step (realtime: held if nothing newer)
-    DUPLICATE = "duplicate"  # the same tag again (a re-send answered from cache): ignored
+    DUPLICATE = "duplicate"  # the same command again (a re-send answered from cache): ignored
     REFUSED = "refused"  # genuine but unusable (u not finite)
     INTRUSION = "intrusion"  # not the genuine controller's command for this step: refused
 
@@ -105,7 +105,7 @@ class CommandGate:
         passed :meth:`admit`'s checks, or that machine j's controller node of this process
         handed over directly."""
         if step > current:
-            return self._intrusion(j, "future", f"valid tag for a future step {step}")
+            return self._intrusion(j, "future", f"a genuine command for a future step {step}")
         if step < current - self.window:
             return self._intrusion(j, "replay", f"replay of step {step}")
         command = (u, status)
