@@ -455,6 +455,21 @@ def test_in_process_recording_writes_what_the_recorder_process_writes(tmp_path):
         counts = {c.topic: c.msgcount for c in bag.connections}
     assert counts[MachineId(9).measurement_topic] == 301
     assert counts[MachineId(9).command_topic] >= 301
+    # the commands the simulator recorded off its direct routes (each controller's tagged
+    # image, made for the recording) are those the recorder process received through DDS:
+    # the same fields, a tag of the run's size on each (the run ids and keys are the runs' own)
+    def first_commands(path: Path, machine: int) -> dict[int, tuple]:
+        first: dict[int, tuple] = {}
+        for c in read_topic(path, MachineId(machine).command_topic):
+            assert len(c.auth_tag) == 32 and any(c.auth_tag) and len(c.run_id) == 16
+            first.setdefault(c.step, (c.u, c.status, c.controller_kind, c.controller_id,
+                                      c.rejected_inputs, c.header.stamp.sec,
+                                      c.header.stamp.nanosec, c.header.frame_id))
+        return first
+    for j in (1, N_MACHINES):
+        recorded = first_commands(files["inprocess"], j)
+        assert sorted(recorded) == list(range(301))
+        assert recorded == first_commands(files["process"], j)
     # composed, the lockstep's messages take direct routes between the nodes (spm_runtime
     # .routes) unless a topic has an observer outside the process: the recorder process is
     # one on every topic, and it received every measurement and command through DDS
