@@ -101,6 +101,10 @@ def rclpy_peer(index: int) -> None:
     loop.add_node(node)
     while rclpy.ok():
         loop.spin_once(timeout_sec=0.1)
+    # no teardown of the DDS entities: Fast DDS 3.2.3 can deadlock destroying a publisher
+    # while the other participants leave (seen here: a peer stuck in removeEndpoint after
+    # SIGTERM), as the launched controllers do (spm_runtime.controller_node)
+    os._exit(0)
 
 
 def rclpy_round_trips(peers: int, rounds: int) -> dict[str, float]:
