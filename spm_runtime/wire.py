@@ -167,14 +167,14 @@ class MeasurementEncoder:
     image)."""
 
     def __init__(self, buses, run_id: bytes = NO_RUN_ID) -> None:
-        self.layouts = [
-            FixedLayout(MEASUREMENT_TYPE, {FRAME_ID: m.name, "machine_index": int(m),
-                                           "bus": int(bus), RUN_ID: bytes(run_id)},
-                        definitions(MEASUREMENT_TYPE))
-            for m, bus in zip(MachineId.all(len(buses)), buses, strict=True)]
         self.run_id = bytes(run_id)
-        self.heads = [(int(m), int(bus)) for m, bus in zip(MachineId.all(len(buses)), buses,
-                                                           strict=True)]
+        machines = MachineId.all(len(buses))
+        self.heads = [(int(m), int(bus)) for m, bus in zip(machines, buses, strict=True)]
+        self.layouts = [
+            FixedLayout(MEASUREMENT_TYPE, {FRAME_ID: m.name, "machine_index": index,
+                                           "bus": bus, RUN_ID: self.run_id},
+                        definitions(MEASUREMENT_TYPE))
+            for m, (index, bus) in zip(machines, self.heads, strict=True)]
         slots = self.layouts[0].slots
         _check_slots(MEASUREMENT_TYPE, slots,
                      {STAMP_SEC, STAMP_NANOSEC, "step", *LocalMeasurement.QUANTITIES})
@@ -183,17 +183,25 @@ class MeasurementEncoder:
                           if s in LocalMeasurement.QUANTITIES else None for s in slots]
         self._slots = slots
 
-    def encode(self, meas: MeasurementSet) -> list[bytes]:
+    def encode(self, meas: MeasurementSet, rows: list[list[float]] | None = None
+               ) -> list[bytes]:
+        """rows: quantity_rows(meas), when the caller has them already."""
         common = {**stamp_fields(meas.t), "step": meas.step}
         template = [common.get(s) for s in self._slots]
         where = [(k, q) for k, q in enumerate(self._quantity) if q is not None]
-        rows = np.column_stack([getattr(meas, q) for q in LocalMeasurement.QUANTITIES]).tolist()
+        if rows is None:
+            rows = quantity_rows(meas)
         out = []
         for layout, row in zip(self.layouts, rows, strict=True):
             for k, q in where:
                 template[k] = row[q]
             out.append(layout.encode(*template))
         return out
+
+
+def quantity_rows(meas: MeasurementSet) -> list[list[float]]:
+    """Each machine's LocalMeasurement.QUANTITIES, as Python floats."""
+    return np.column_stack([getattr(meas, q) for q in LocalMeasurement.QUANTITIES]).tolist()
 
 
 class OutgoingSample:
@@ -211,16 +219,20 @@ class OutgoingSample:
 
     def __getitem__(self, j: int) -> bytes:
         if self._images is None:
-            self._images = self.encoder.encode(self.meas)
+            self._images = self.encoder.encode(self.meas, self._quantity_rows())
         return self._images[j]
 
     def local(self, j: int) -> tuple[LocalMeasurement, bytes]:
-        if self._rows is None:
-            self._rows = np.column_stack([getattr(self.meas, q)
-                                          for q in LocalMeasurement.QUANTITIES]).tolist()
         machine, bus = self.encoder.heads[j]
         return LocalMeasurement(machine, bus, self.meas.step, self._t,
-                                *self._rows[j]), self.encoder.run_id
+                                *self._quantity_rows()[j]), self.encoder.run_id
+
+    def _quantity_rows(self) -> list[list[float]]:
+        """Made once, for the images and the values alike (a recorded composed step needs
+        both)."""
+        if self._rows is None:
+            self._rows = quantity_rows(self.meas)
+        return self._rows
 
 
 class MeasurementDecoder:
