@@ -97,7 +97,10 @@ def test_two_runs_forced_onto_one_domain_do_not_touch_each_other(tmp_path):
     """Two runs on the same ROS domain (each its own run id and keys): each one's controllers
     ignore the other's samples, each simulator refuses the other's commands; both runs are the
     in-process closed loop to 1e-9."""
-    t_end = 3.0
+    # long enough that the two runs' lockstep phases overlap whatever their start-ups: a
+    # composed run steps at ~300 steps/s, so 3 s of S2 was about 1 s of running, less than
+    # the spread of two start-ups (1.5-3.8 s), and the runs sometimes never met
+    t_end = 10.0
     domain = free_domain_id()
     outs = [tmp_path / f"run{k}.mcap" for k in (1, 2)]
     runs = [subprocess.Popen(
