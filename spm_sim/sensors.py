@@ -144,8 +144,8 @@ def parse_measurement_config(doc: object, n_machines: int | None = None) -> dict
 
     The normalized form is itself a valid input (Scenario.with_ re-validates it).
     """
-    if doc is None:
-        return {}
+    if doc is None or doc == {}:  # absent or empty: the ideal sensors (and {} stays {}
+        return {}                  # when a scenario's copy re-validates it)
     if not isinstance(doc, Mapping):
         raise MeasurementConfigError(f"expected a mapping, got {type(doc).__name__}")
     unknown = sorted(set(map(str, doc)) - set(TOP_KEYS))
@@ -203,7 +203,6 @@ class MeasurementModel:
         ratings = np.asarray(ratings_mva, dtype=float)
         m = len(ratings)
         self.m = m
-        self.enabled = bool(config)
         self.seed = int(config.get("seed", 0))
         self.sigma = np.zeros((len(QUANTITIES), m))
         self.quantum = np.zeros((len(QUANTITIES), m))
@@ -226,6 +225,10 @@ class MeasurementModel:
                 self.quantum[i, j] = spec.get("quantization", {}).get(q, 0.0) * scale[q]
             self.latency[j] = spec.get("latency_samples", 0)
             self.drop_probability[j] = spec.get("drop_probability", 0.0)
+        # a configuration that changes nothing (a seed alone, zero noise) is the identity
+        # too: the sample path costs ~100 µs per sample of 54 machines, the identity ~1
+        self.enabled = bool(self.sigma.any() or self.quantum.any() or self.latency.any()
+                            or self.drop_probability.any())
         self._v_t_row = QUANTITIES.index("v_t")
         self._history: dict[int, np.ndarray] = {}  # measured step -> published values (q, m)
         self._all = np.ones(m, dtype=bool)

@@ -46,6 +46,19 @@ def test_off_by_default_is_the_identity():
     assert load_scenario("s2_fault_bus1").measurement == {}
 
 
+def test_ideal_sensors_stay_ideal_in_a_scenario_copy_and_a_no_effect_config_is_the_identity():
+    # a copy re-validates its fields: {} (off) once came back as {"seed": 0}, sensors on with
+    # nothing to do, which cost every sample of a launched run the noise path (~100 µs)
+    assert parse_measurement_config({}) == {}
+    assert load_scenario("s2_fault_bus1").with_horizon(3.0).measurement == {}
+    meas = sample(3)
+    for config in ({"seed": 5}, {"noise": {"v_t": 0.0}, "quantization": {"omega": 0.0},
+                                 "latency_samples": 0, "drop_probability": 0.0}):
+        out = model(**config).apply(meas)
+        assert out.measurements is meas and out.delivered.all()
+    assert model(noise={"v_t": 1e-3}).apply(meas).measurements is not meas
+
+
 def test_same_seed_same_numbers_other_seed_other_numbers_and_republishing_is_idempotent():
     a, b = model(noise="standard"), model(noise="standard")
     other = MeasurementModel(parse_measurement_config({"seed": 8, "noise": "standard"}, M),
