@@ -9,7 +9,20 @@ set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 venv="$root/.venv"
-python_bin=${PYTHON:-python3}
+# The venv's interpreter: $PYTHON if set, else the distribution's Python 3.11 when it can make
+# a venv, else python3. Debian's /usr/bin/python3.11 is a statically linked optimized build; a
+# default source build (pyenv's: configure without --enable-optimizations, libpython shared)
+# ran this project's Python code 25-35 % slower (docs/design.md, "The interpreter").
+choose_python() {
+  if [[ -n "${PYTHON:-}" ]]; then echo "$PYTHON"; return; fi
+  local distro=/usr/bin/python3.11
+  if [[ -x "$distro" ]] && "$distro" -c 'import venv, ensurepip' 2>/dev/null; then
+    echo "$distro"
+  else
+    echo python3
+  fi
+}
+python_bin=$(choose_python)
 stamp_dir="$venv/.spm_aec_setup"
 log() { printf '[setup] %s\n' "$*" >&2; }
 
@@ -49,13 +62,20 @@ ensure_toolchain() {
   fi
 }
 
+real_executable() { "$1" -c 'import os, sys; print(os.path.realpath(sys._base_executable))'; }
+
 ensure_venv() {
+  if [[ -x "$venv/bin/python" ]] &&
+     [[ "$(real_executable "$venv/bin/python")" != "$(real_executable "$python_bin")" ]]; then
+    log "$venv was made with $(real_executable "$venv/bin/python"), not $python_bin: remaking it"
+    rm -rf "$venv"
+  fi
   if [[ ! -x "$venv/bin/python" ]]; then
     "$python_bin" - <<'PY' || { log "Python 3.11 is required (ROS 2 Kilted wheels are cp311)"; exit 1; }
 import sys
 sys.exit(0 if sys.version_info[:2] == (3, 11) else 1)
 PY
-    log "creating $venv"
+    log "creating $venv with $python_bin"
     "$python_bin" -m venv "$venv"
   fi
 }

@@ -3,6 +3,7 @@ exciters and behave physically; malformed files give errors naming file, key and
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from pathlib import Path
 
@@ -114,3 +115,14 @@ def test_shipped_scenarios_validate():
         assert sc.controller_kind(0) == "aec"
     s3 = load_scenario("s3_multiple_faults")
     assert [e.kind for e in s3.events].count("load_shed") == 3
+
+
+def test_a_scenario_copy_is_the_same_scenario():
+    # Scenario.with_ re-validates every field: the normalized form must come back unchanged
+    # (ideal sensors once came back as sensors on with nothing to do, docs/design.md)
+    for name in SCENARIOS:
+        sc = load_scenario(name)
+        copy = sc.with_()
+        for field in dataclasses.fields(sc):
+            if field.name != "source":
+                assert getattr(copy, field.name) == getattr(sc, field.name), (name, field.name)
