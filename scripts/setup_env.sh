@@ -10,9 +10,9 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 venv="$root/.venv"
 # The venv's interpreter: $PYTHON if set, else the distribution's Python 3.11 when it can make
-# a venv, else python3. Debian's /usr/bin/python3.11 is a statically linked optimized build; a
-# default source build (pyenv's: configure without --enable-optimizations, libpython shared)
-# ran this project's Python code 25-35 % slower (docs/design.md, "The interpreter").
+# a venv, else python3. Debian's /usr/bin/python3.11 (statically linked) ran this project's
+# Python code 25-35 % faster than a default source build (pyenv's: configure without
+# --enable-optimizations, libpython shared): docs/design.md, "Where the CPU is, by CPU time".
 choose_python() {
   if [[ -n "${PYTHON:-}" ]]; then echo "$PYTHON"; return; fi
   local distro=/usr/bin/python3.11
@@ -65,8 +65,10 @@ ensure_toolchain() {
 real_executable() { "$1" -c 'import os, sys; print(os.path.realpath(sys._base_executable))'; }
 
 ensure_venv() {
-  if [[ -x "$venv/bin/python" ]] &&
-     [[ "$(real_executable "$venv/bin/python")" != "$(real_executable "$python_bin")" ]]; then
+  local chosen
+  chosen=$(real_executable "$python_bin" 2>/dev/null) || {
+    log "cannot run $python_bin (PYTHON chooses the interpreter)"; exit 1; }
+  if [[ -x "$venv/bin/python" ]] && [[ "$(real_executable "$venv/bin/python")" != "$chosen" ]]; then
     log "$venv was made with $(real_executable "$venv/bin/python"), not $python_bin: remaking it"
     rm -rf "$venv"
   fi

@@ -21,8 +21,8 @@ controller cannot answer; its input follows the run's missing-command policy at 
 the in-process loop. Step 0 is never dropped (the lockstep handshake and the equilibrium
 capture need it).
 
-Scenario YAML (`measurement:`; absent or `enabled: false` = the ideal sensors of the paper,
-the plant's values unchanged):
+Scenario YAML (`measurement:`; absent, empty or `enabled: false` = the ideal sensors of the
+paper, the plant's values unchanged, as is a configuration with nothing to do):
 
     measurement:
       seed: 1                  # int >= 0
