@@ -9,18 +9,22 @@ set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 venv="$root/.venv"
+# Whether an interpreter can make venvs and has its headers (spm_msgs' C extensions compile
+# against them).
+can_build_venv() {
+  [[ -x "$1" ]] && "$1" - 2>/dev/null <<'PY'
+import ensurepip, os, sys, sysconfig, venv
+sys.exit(not os.path.isfile(os.path.join(sysconfig.get_paths()["include"], "Python.h")))
+PY
+}
 # The venv's interpreter: $PYTHON if set, else the distribution's Python 3.11 when it can make
-# a venv, else python3. Debian's /usr/bin/python3.11 (statically linked) ran this project's
-# Python code 25-35 % faster than a default source build (pyenv's: configure without
-# --enable-optimizations, libpython shared): docs/design.md, "Where the CPU is, by CPU time".
+# a venv and has its headers, else python3. Debian's /usr/bin/python3.11 (statically linked)
+# ran this project's Python code 25-35 % faster than a default source build (pyenv's:
+# configure without --enable-optimizations, libpython shared): docs/design.md, "Where the CPU
+# is, by CPU time".
 choose_python() {
   if [[ -n "${PYTHON:-}" ]]; then echo "$PYTHON"; return; fi
-  local distro=/usr/bin/python3.11
-  if [[ -x "$distro" ]] && "$distro" -c 'import venv, ensurepip' 2>/dev/null; then
-    echo "$distro"
-  else
-    echo python3
-  fi
+  if can_build_venv /usr/bin/python3.11; then echo /usr/bin/python3.11; else echo python3; fi
 }
 python_bin=$(choose_python)
 stamp_dir="$venv/.spm_aec_setup"
