@@ -26,7 +26,6 @@ choose_python() {
   if [[ -n "${PYTHON:-}" ]]; then echo "$PYTHON"; return; fi
   if can_build_venv /usr/bin/python3.11; then echo /usr/bin/python3.11; else echo python3; fi
 }
-python_bin=$(choose_python)
 stamp_dir="$venv/.spm_aec_setup"
 log() { printf '[setup] %s\n' "$*" >&2; }
 
@@ -68,13 +67,20 @@ ensure_toolchain() {
 
 real_executable() { "$1" -c 'import os, sys; print(os.path.realpath(sys._base_executable))'; }
 
+# The interpreter is chosen and checked once per venv and PYTHON setting (a stamp), not on every
+# ./spm command: the check starts Python three times (~0.2 s).
 ensure_venv() {
-  local chosen
+  local setting="${PYTHON:-auto}" python_bin chosen made
+  [[ -x "$venv/bin/python" ]] && stamp_ok python "$setting" && return 0
+  python_bin=$(choose_python)
   chosen=$(real_executable "$python_bin" 2>/dev/null) || {
     log "cannot run $python_bin (PYTHON chooses the interpreter)"; exit 1; }
-  if [[ -x "$venv/bin/python" ]] && [[ "$(real_executable "$venv/bin/python")" != "$chosen" ]]; then
-    log "$venv was made with $(real_executable "$venv/bin/python"), not $python_bin: remaking it"
-    rm -rf "$venv"
+  if [[ -x "$venv/bin/python" ]]; then
+    made=$(real_executable "$venv/bin/python")
+    if [[ "$made" != "$chosen" ]]; then
+      log "$venv was made with $made, not $python_bin: remaking it"
+      rm -rf "$venv"
+    fi
   fi
   if [[ ! -x "$venv/bin/python" ]]; then
     "$python_bin" - <<'PY' || { log "Python 3.11 is required (ROS 2 Kilted wheels are cp311)"; exit 1; }
@@ -84,6 +90,7 @@ PY
     log "creating $venv with $python_bin"
     "$python_bin" -m venv "$venv"
   fi
+  stamp_set python "$setting"
 }
 
 ensure_python_packages() {
