@@ -141,20 +141,21 @@ class CpuSnapshot:
     threads: dict[int, dict[str, float]]  # pid -> thread class -> CPU s
 
 
-def cpu_snapshot(domain: int, launcher_pid: int) -> CpuSnapshot:
+def run_processes(domain: int, launcher_pid: int) -> dict[int, str]:
+    """The run's live processes (its ROS domain's, and the launcher) by process class."""
     pids = processes_in_domain(domain)
     zygotes = {p for p in pids if b"spm_runtime.zygote" in Path(f"/proc/{p}/cmdline")
                .read_bytes() and proc_parent(p) not in pids}
+    return {**{pid: process_class(pid, zygotes) for pid in pids}, launcher_pid: "launcher"}
+
+
+def cpu_snapshot(domain: int, launcher_pid: int) -> CpuSnapshot:
     out = CpuSnapshot({}, {})
-    for pid in pids:
+    for pid, cls in run_processes(domain, launcher_pid).items():
         cpu = proc_cpu_s(pid)
         if cpu is not None:
-            out.processes[pid] = (process_class(pid, zygotes), cpu)
+            out.processes[pid] = (cls, cpu)
             out.threads[pid] = threads_cpu_s(pid)
-    launcher = proc_cpu_s(launcher_pid)
-    if launcher is not None:
-        out.processes[launcher_pid] = ("launcher", launcher)
-        out.threads[launcher_pid] = threads_cpu_s(launcher_pid)
     return out
 
 

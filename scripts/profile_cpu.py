@@ -31,55 +31,15 @@ import tempfile
 import threading
 from pathlib import Path
 
+from bench_runtime import run_processes, thread_class  # the same classes as its CPU account
+
+from spm_runtime.dds import free_domain_id
+
 REPO = Path(__file__).resolve().parents[1]
 PROGRESS = re.compile(r"\s*step (\d+)\b")
 SAMPLE = re.compile(  # perf script -F comm,pid,tid,ip,dso
     r"^\s*(?P<comm>.+?)\s+(?P<pid>\d+)/(?P<tid>\d+)\s+[0-9a-f]+\s+\((?P<dso>.*)\)\s*$")
 START_STEP = 100  # past the handshake and step 0's re-sends
-
-
-def process_table() -> dict[int, tuple[int, str]]:
-    """pid -> (parent pid, command line) of every process."""
-    table = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        ppid = int(stat[stat.rindex(")") + 2:].split()[1])
-        table[int(entry.name)] = (ppid, cmdline)
-    return table
-
-
-def roles_under(launcher: int) -> dict[int, str]:
-    """The run's processes by role: launcher, simulator, composed, controller, zygote,
-    discovery server."""
-    table = process_table()
-    roles = {launcher: "launcher"}
-    changed = True
-    while changed:  # walk down the tree until every descendant has a role
-        changed = False
-        for pid, (ppid, cmdline) in table.items():
-            if pid in roles or ppid not in roles:
-                continue
-            parent = roles[ppid]
-            if parent == "zygote":
-                roles[pid] = "controller"
-            elif "spm_runtime.zygote" in cmdline:
-                roles[pid] = "zygote"
-            elif "discovery_server" in cmdline:
-                roles[pid] = "discovery server"
-            elif "composed" in cmdline:
-                roles[pid] = "composed"
-            elif "simulator" in cmdline:
-                roles[pid] = "simulator"
-            else:
-                roles[pid] = parent if parent != "launcher" else "other"
-            changed = True
-    return roles
 
 
 def library(dso: str) -> str:
@@ -118,12 +78,13 @@ def shares(data: Path, roles: dict[int, str]) -> tuple[int, dict[str, collection
         if not match:
             continue
         total += 1
-        pid, comm = int(match["pid"]), match["comm"]
+        pid, tid = int(match["pid"]), int(match["tid"])
         if pid == 0:
             key = "idle"
+        elif pid in roles:
+            key = f"{roles[pid]}, {thread_class(pid, tid, match['comm'])}"
         else:
-            role = roles.get(pid, "other work on the machine")
-            key = f"{role}, DDS threads" if comm.startswith("dds.") else role
+            key = "other work on the machine"
         by[key][library(match["dso"])] += 1
     return total, by
 
@@ -138,8 +99,9 @@ def main() -> int:
     args = parser.parse_args()
     if shutil.which("perf") is None:
         sys.exit("perf not found (Debian: apt-get install linux-perf)")
+    domain = free_domain_id()
     run = [str(REPO / ".venv" / "bin" / "spm_aec"), "run", "--no-record", "--t-end",
-           str(args.t_end), *args.run_args]
+           str(args.t_end), "--domain-id", str(domain), *args.run_args]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(run, cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
@@ -150,7 +112,7 @@ def main() -> int:
         started.wait()
         if proc.poll() is not None:
             sys.exit(f"the run ended before step {START_STEP} (exit code {proc.returncode})")
-        roles = roles_under(proc.pid)
+        roles = run_processes(domain, proc.pid)
         with tempfile.TemporaryDirectory() as tmp:
             data = Path(tmp) / "perf.data"
             print(f"recording {args.seconds:g} s of every CPU ({len(roles)} processes in the "
