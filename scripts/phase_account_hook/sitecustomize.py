@@ -1,0 +1,106 @@
+"""Phase account of a launched run (scripts/phase_account.py puts this directory first on the
+run's PYTHONPATH; nothing else uses it).
+
+In each process of the run, once spm_runtime.simulator_node or spm_runtime.controller_node is
+imported, some of its methods are wrapped to add up their thread CPU (time.thread_time_ns) and
+wall time (time.perf_counter_ns); every REPORT_EVERY steps the process prints its totals as one
+line, ``PHASE-ACCOUNT <json>``, to its log. The wrappers cost a frame and two clock pairs per
+call, which the account reports as phase "timer".
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.abc
+import json
+import sys
+import time
+
+REPORT_EVERY = 500
+ACCOUNT: dict[str, list[int]] = {}  # phase -> [thread CPU ns, wall ns, calls]
+_cpu, _wall = time.thread_time_ns, time.perf_counter_ns
+
+
+def _report(steps: int) -> None:
+    print("PHASE-ACCOUNT " + json.dumps({"steps": steps, "phases": ACCOUNT}), flush=True)
+
+
+def _timed(owner: type, name: str, phase: str, counts_steps: bool = False) -> None:
+    fn = getattr(owner, name)
+    slot = ACCOUNT.setdefault(phase, [0, 0, 0])
+    timer = ACCOUNT.setdefault("timer", [0, 0, 0])
+
+    def wrapper(*args, **kwargs):
+        c0, w0 = _cpu(), _wall()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            c1, w1 = _cpu(), _wall()
+            slot[0] += c1 - c0
+            slot[1] += w1 - w0
+            slot[2] += 1
+            timer[0] += _cpu() - c1  # one more reading: what a pair costs
+            timer[2] += 1
+            if counts_steps and slot[2] % REPORT_EVERY == 0:
+                _report(slot[2])
+
+    wrapper.__wrapped__ = fn
+    setattr(owner, name, wrapper)
+
+
+def _simulator() -> None:
+    from spm_runtime.simulator_node import SimulatorNode
+    from spm_sim.simulator import Simulator
+
+    _timed(SimulatorNode, "publish_sample", "simulator: publish the samples", counts_steps=True)
+    _timed(SimulatorNode, "collect_commands", "simulator: collect the commands")
+    _timed(SimulatorNode, "publish_snapshot", "simulator: snapshot")
+    _timed(SimulatorNode, "publish_reports", "simulator: reports")
+    _timed(SimulatorNode, "publish_status", "simulator: status")
+    _timed(SimulatorNode, "publish_new_events", "simulator: events")
+    _timed(Simulator, "advance", "simulator: DAE advance")
+
+
+def _controller() -> None:
+    from rclpy.publisher import Publisher
+
+    from aec_node.base import LocalController
+    from spm_runtime.controller_node import ControllerNode
+    from spm_runtime.spin import TakeLoop
+    from spm_runtime.wire import CommandEncoder, MeasurementDecoder
+
+    _timed(TakeLoop, "spin_once", "controller: loop pass (all below)")
+    _timed(ControllerNode, "on_bytes", "controller: on_bytes (all below)", counts_steps=True)
+    _timed(MeasurementDecoder, "decode", "controller: decode")
+    _timed(LocalController, "update", "controller: update")
+    _timed(CommandEncoder, "encode", "controller: command bytes")
+    _timed(Publisher, "publish", "controller: publish (command, status)")
+    _timed(ControllerNode, "publish_status", "controller: status")
+
+
+PATCHES = {"spm_runtime.simulator_node": _simulator, "spm_runtime.controller_node": _controller}
+
+
+class _AfterImport(importlib.abc.MetaPathFinder):
+    """Applies a patch once its module has been imported (and executed)."""
+
+    def find_spec(self, fullname, path, target=None):
+        if fullname not in PATCHES:
+            return None
+        sys.meta_path.remove(self)
+        try:
+            spec = importlib.util.find_spec(fullname)
+        finally:
+            sys.meta_path.insert(0, self)
+        loader = spec.loader
+        exec_module = loader.exec_module
+
+        def exec_and_patch(module):
+            exec_module(module)
+            PATCHES.pop(fullname)()
+
+        loader.exec_module = exec_and_patch
+        return spec
+
+
+sys.meta_path.insert(0, _AfterImport())
