@@ -240,17 +240,23 @@ class AdaptiveExcitationController(LocalController):
         """Forward Euler over one sampling period with sample k's right-hand side."""
         a = self.settings.aec
         dt, e_q_tilde, sigma = self.dt, terms.e_q_tilde, a.leakage
-        rows = zip(self._theta, self._gains, terms.regressor, self._theta0, strict=True)
-        theta = tuple(th + dt * (g * e_q_tilde * y - sigma * (th - th0)) if sigma > 0.0
-                      else th + dt * (g * e_q_tilde * y) for th, g, y, th0 in rows)
+        # a loop, not a generator expression: a generator's frame is a cost of its own in a
+        # controller whose code is cold at each step (docs/design.md, "Cold caches")
+        theta = []
+        if sigma > 0.0:
+            for th, g, y, th0 in zip(self._theta, self._gains, terms.regressor, self._theta0,
+                                     strict=True):
+                theta.append(th + dt * (g * e_q_tilde * y - sigma * (th - th0)))
+        else:
+            for th, g, y in zip(self._theta, self._gains, terms.regressor, strict=True):
+                theta.append(th + dt * (g * e_q_tilde * y))
         if a.projection_radius > 0.0:
             offset = [th - th0 for th, th0 in zip(theta, self._theta0, strict=True)]
             norm = math.sqrt(dot(offset, offset))
             if norm > a.projection_radius:
                 scale = a.projection_radius / norm
-                theta = tuple(th0 + d * scale for th0, d in zip(self._theta0, offset,
-                                                                 strict=True))
-        return theta
+                theta = [th0 + d * scale for th0, d in zip(self._theta0, offset, strict=True)]
+        return tuple(theta)
 
     # --- diagnostics ---------------------------------------------------------------------
     def _lyapunov_terms(self, terms: AecTerms, omega: float) -> dict[str, float]:

@@ -11,17 +11,16 @@ paper with the corrected coefficient (x'_d - x'_q)/(x'_d x'_q) of V_d V_q.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from spm_sim.measurement import LocalMeasurement
 
 from .settings import EstimatorSettings
 
 
-@dataclass(frozen=True)
-class TransientVoltages:
-    """What an E'_q source delivers for one sample (NaN = not available)."""
+class TransientVoltages(NamedTuple):
+    """What an E'_q source delivers for one sample (NaN = not available). A tuple: made
+    54 times a step, and a frozen dataclass's __init__ costs 4x its construction."""
 
     e_q_prime: float
     e_d_prime: float
