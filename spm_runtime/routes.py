@@ -43,16 +43,38 @@ TRANSPORTS = ("direct", "dds")  # routes connected, or everything through DDS
 RECHECK_S = 0.05  # how long a route trusts its last look at the graph
 
 
+class SubscriberLook:
+    """A publisher's matched subscriber count as of its last look at the graph (a call into
+    rmw), looked up again at most every RECHECK_S and at once after :meth:`recheck`."""
+
+    __slots__ = ("count", "looked_until", "publisher")
+
+    def __init__(self, publisher: Publisher) -> None:
+        self.publisher = publisher
+        self.count = 0
+        self.looked_until = 0.0  # time.monotonic() until which the last look holds
+
+    def subscribers(self) -> int:
+        now = time.monotonic()
+        if now >= self.looked_until:
+            self.count = self.publisher.get_subscription_count()
+            self.looked_until = now + RECHECK_S
+        return self.count
+
+    def recheck(self) -> None:
+        """Look at the graph again at the next question."""
+        self.looked_until = 0.0
+
+
 class Route:
     """A publisher that hands its messages straight to a connected local subscriber."""
 
-    __slots__ = ("alone", "local", "looked_until", "publisher")
+    __slots__ = ("local", "look", "publisher")
 
     def __init__(self, publisher: Publisher) -> None:
         self.publisher = publisher
         self.local: Callable[[bytes], None] | None = None
-        self.alone = False  # at the last look: the local node was the topic's only subscriber
-        self.looked_until = 0.0  # time.monotonic() until which that look holds
+        self.look = SubscriberLook(publisher)
 
     def connect(self, callback: Callable[[Any], None]) -> None:
         """callback: what the local subscriber would do with a message: with CDR bytes (what
@@ -62,7 +84,7 @@ class Route:
 
     def recheck(self) -> None:
         """Look at the graph again at the next publish."""
-        self.looked_until = 0.0
+        self.look.recheck()
 
     def publish(self, message: bytes | Any) -> None:
         """To the local subscriber when it is the topic's only one, else through DDS."""
@@ -82,9 +104,5 @@ class Route:
             self.publisher.publish(message())
 
     def _only_local(self) -> bool:
-        now = time.monotonic()
-        if now >= self.looked_until:
-            # the local node's own reader is matched too: one subscriber = that node only
-            self.alone = self.publisher.get_subscription_count() <= 1
-            self.looked_until = now + RECHECK_S
-        return self.alone
+        # the local node's own reader is matched too: one subscriber = that node only
+        return self.look.subscribers() <= 1

@@ -71,7 +71,7 @@ from spm_runtime.qos import (
     lockstep_profiles,
     profile,
 )
-from spm_runtime.routes import Route
+from spm_runtime.routes import Route, SubscriberLook
 from spm_runtime.spin import LOOPS, install_sigterm_as_shutdown, make_loop
 from spm_runtime.status_listener import StatusListener
 from spm_runtime.throttle import Throttle
@@ -217,6 +217,7 @@ class SimulatorNode(Node):
         self.clock_pub = self.create_publisher(Clock, interface.CLOCK, CLOCK_QOS)
         self.snapshot_pub = self.create_publisher(SystemSnapshot, interface.SNAPSHOT,
                                                   SNAPSHOT_QOS)
+        self.snapshot_look = SubscriberLook(self.snapshot_pub)
         self.events_pub = self.create_publisher(ScenarioEvent, interface.EVENTS, EVENTS_QOS)
         self.status_pub = self.create_publisher(SimulatorStatus, interface.STATUS, STATUS_QOS)
         # routes: in a composed process, straight to the machine's controller node
@@ -379,6 +380,14 @@ class SimulatorNode(Node):
         pub.publish(data)
 
     def publish_snapshot(self) -> None:
+        """The step's snapshot, unless nobody would get it: no recording, no recorder process
+        awaited and no subscriber at the last look (spm_runtime.routes.RECHECK_S). The topic
+        is volatile, so a reader that matches later cannot tell; an unread snapshot cost
+        ~250 µs of the simulator's CPU per step in a run with 54 controller processes, between
+        the last command and the DAE advance (scripts/phase_account.py)."""
+        if (self.recording is None and not self.wait_for_recorder
+                and self.snapshot_look.subscribers() == 0):
+            return
         self.publish_recorded(self.snapshot_pub, interface.SNAPSHOT, snapshot_bytes(
             self.sim.snapshot(), self.board.u_applied, self.sim.machine_buses))
 
@@ -454,6 +463,7 @@ class SimulatorNode(Node):
                 self.resent_total = 0
                 for route in self.routes:  # observers matched meanwhile get the first message
                     route.recheck()
+                self.snapshot_look.recheck()
                 return True
             self.resend_unanswered()
         missing = wire_indices(np.flatnonzero(~self.board.answered))

@@ -7,6 +7,8 @@
   python ros_graph_probe.py bad-measurement J KEY  send machine J's controller a valid
                                                measurement of the run of key file KEY, then one
                                                with NaN, print both answers
+  python ros_graph_probe.py snapshots N        subscribe to /grid/snapshot, print the steps of
+                                               the first N snapshots received
 """
 
 import json
@@ -15,10 +17,11 @@ import time
 
 import rclpy
 from rclpy.node import Node
-from spm_msgs.msg import ExcitationCommand, MachineMeasurement
+from spm_msgs.msg import ExcitationCommand, MachineMeasurement, SystemSnapshot
 
 from spm_runtime.auth import read_key_file
-from spm_runtime.qos import COMMAND_QOS, MEASUREMENT_QOS
+from spm_runtime.qos import COMMAND_QOS, MEASUREMENT_QOS, SNAPSHOT_QOS
+from spm_sim import interface
 from spm_sim.interface import MachineId
 
 
@@ -75,11 +78,23 @@ def bad_measurement(node: Node, j: int, key_file: str) -> dict:
             for k, v in answers.items()}
 
 
+def snapshots(node: Node, n: int) -> dict:
+    steps: list[int] = []
+    node.create_subscription(SystemSnapshot, interface.SNAPSHOT,
+                             lambda msg: steps.append(msg.step), SNAPSHOT_QOS)
+    deadline = time.monotonic() + 60
+    while len(steps) < n and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.2)
+    return {"steps": steps[:n]}
+
+
 def main() -> None:
     rclpy.init()
     node = Node("graph_probe")
     if sys.argv[1] == "graph":
         result = graph(node, int(sys.argv[2]))
+    elif sys.argv[1] == "snapshots":
+        result = snapshots(node, int(sys.argv[2]))
     elif sys.argv[1] == "bad-measurement":
         result = bad_measurement(node, int(sys.argv[2]), sys.argv[3])
     else:

@@ -306,6 +306,27 @@ def test_a_controller_that_dies_during_start_up_stops_the_run_at_once(tmp_path):
     assert processes_in_domain(domain) == []
 
 
+def test_an_unrecorded_run_makes_snapshots_for_a_reader_that_comes(tmp_path):
+    """Without a recording nobody reads /grid/snapshot and the simulator does not make it;
+    a reader that subscribes mid-run gets every step's snapshot from then on."""
+    domain = free_domain_id()
+    logs = tmp_path / "logs"
+    run = subprocess.Popen(launcher(SCENARIO, "--no-record", "--t-end", "30", "--domain-id",
+                                    str(domain), "--log-dir", str(logs)),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for_line(logs / "simulator.log", "running", 300)
+        got = probe(observer_environment(domain), "snapshots", "30")
+    finally:
+        run.send_signal(signal.SIGINT)
+        stdout, stderr = run.communicate(timeout=180)
+    assert run.returncode == 130, stdout + stderr[-3000:]
+    steps = got["steps"]
+    assert len(steps) == 30, steps
+    assert steps == list(range(steps[0], steps[0] + 30)), steps  # none skipped once matched
+    assert steps[0] > 0  # it came mid-run
+
+
 def test_a_bad_parameters_file_is_a_clear_error_and_starts_nothing(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**:\n  ros__parameters:\n    aec:\n      c1: [oops\n")
