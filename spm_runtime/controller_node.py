@@ -17,12 +17,14 @@ import math
 import os
 import struct
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
 from spm_msgs.msg import ControllerStatus, ExcitationCommand, MachineMeasurement
 
@@ -126,9 +128,12 @@ class ControllerNode(Node):
         self.joined = not self.controller.needs_equilibrium or \
             settings.equilibrium.source != "first_sample" or settings.equilibrium.samples > 1
         self.join_waits = 0
-        self.create_subscription(MachineMeasurement, machine.operating_point_topic,
-                                 self.on_operating_point,
-                                 profile(interface.OPERATING_POINT_QOS), raw=True)
+        self.operating_point_sub = self.create_subscription(
+            MachineMeasurement, machine.operating_point_topic, self.on_operating_point,
+            profile(interface.OPERATING_POINT_QOS), raw=True)
+        # set by the wait-set loop that serves this node (spm_runtime.spin.TakeLoop.add_node):
+        # once joined, the operating point's subscription is left out of its waits
+        self.stop_waiting_on: Callable[[Subscription], None] | None = None
         self.get_logger().info(
             f"machine {machine}: {self.kind} controller, dt={dt:g} s, "
             f"x'_d={params.x_d_p:.4g} pu (system base), wire {wire}{', lean' if lean else ''}"
@@ -220,12 +225,16 @@ class ControllerNode(Node):
         sample), waiting up to JOIN_WAIT_SAMPLES samples for it, else its own first sample
         (said). An average of several samples is taken from the run as it comes."""
         if self.joined or m.step == 0:
+            if self.stop_waiting_on is not None:
+                self._stop_waiting_for_operating_point()
             self.joined = True
             return True
         if self.operating_point is None and self.join_waits < JOIN_WAIT_SAMPLES:
             self.join_waits += 1
             return False
         self.joined = True
+        if self.stop_waiting_on is not None:
+            self._stop_waiting_for_operating_point()
         if self.operating_point is None:
             self.get_logger().warning(f"joined at step {m.step} without the run's operating "
                                       "point: equilibrium from this sample")
@@ -234,6 +243,13 @@ class ControllerNode(Node):
         self.get_logger().info(f"joined the run at step {m.step}: equilibrium from the run's "
                                f"operating point (step {self.operating_point.step})")
         return True
+
+    def _stop_waiting_for_operating_point(self) -> None:
+        """Joined: the operating point is of no more use (its subscription stays, for the
+        graph); once."""
+        assert self.stop_waiting_on is not None
+        self.stop_waiting_on(self.operating_point_sub)
+        self.stop_waiting_on = None
 
     def _is_mine(self, m: LocalMeasurement, run_id: bytes) -> bool:
         if run_id != self.keys.run_id:

@@ -87,13 +87,26 @@ class TakeLoop:
         self._wait_set: Any = None
 
     def add_node(self, node: Node) -> None:
+        """The node's subscriptions. A node with a ``stop_waiting_on`` attribute (a controller
+        node) is given :meth:`retire` there, for a subscription it needs no more."""
         for sub in node.subscriptions:
             self.add(sub, sub.callback)
+        if hasattr(node, "stop_waiting_on"):
+            node.stop_waiting_on = self.retire
 
     def add(self, sub: Subscription, callback: Callable[[Any], None]) -> None:
         self._entries[sub.handle.pointer] = (sub.handle, sub.msg_type, sub.raw, callback)
         self._handles.append(sub.handle)
         self._wait_set = None  # rebuilt for the new size
+
+    def retire(self, sub: Subscription) -> None:
+        """Stop waiting on sub. It stays matched (the ROS graph is the same) and whatever
+        reaches it is left unread. Each subscription in the wait set costs every pass: in a
+        controller whose code is cold at each step, a second one (the operating point, needed
+        only until it joins the run) made a pass 10-28 µs dearer (docs/design.md)."""
+        if self._entries.pop(sub.handle.pointer, None) is not None:
+            self._handles.remove(sub.handle)
+            self._wait_set = None  # rebuilt for the new size
 
     def spin_once(self, timeout_sec: float | None = None) -> int:
         """Wait up to timeout_sec for a message; handle every one waiting; how many."""
@@ -109,7 +122,10 @@ class TakeLoop:
         wait_set.wait(-1 if timeout_sec is None else int(timeout_sec * 1e9))
         handled = 0
         for pointer in wait_set.get_ready_entities("subscription"):
-            handle, msg_type, raw, callback = self._entries[pointer]
+            entry = self._entries.get(pointer)
+            if entry is None:  # retired by a callback of this pass
+                continue
+            handle, msg_type, raw, callback = entry
             # one message per ready subscription and pass: a second one waiting makes the
             # next wait return at once (taking until empty cost a call per subscription)
             taken = handle.take_message(msg_type, raw)
