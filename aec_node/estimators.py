@@ -20,7 +20,8 @@ from .settings import EstimatorSettings
 
 class TransientVoltages(NamedTuple):
     """What an E'_q source delivers for one sample (NaN = not available). A tuple: made
-    54 times a step, and a frozen dataclass's __init__ costs 4x its construction."""
+    54 times a step, and a frozen dataclass's __init__ sets each field through
+    object.__setattr__ (about 4x the tuple's construction)."""
 
     e_q_prime: float
     e_d_prime: float

@@ -93,7 +93,7 @@ def main() -> int:
     if not simulator and not controllers:
         sys.exit(f"no account in {log_dir} (was the hook imported?)")
     n = len(controllers.get("controller: on_bytes (all below)", []))
-    print(f"µs per step{'CPU':>42}{'wall':>10}")
+    print(f"{'µs per step':44}{'CPU':>10}{'wall':>10}")
     print("simulator")
     print_table(simulator)
     print(f"each controller (the mean of {n})")

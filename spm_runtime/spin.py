@@ -103,7 +103,7 @@ class TakeLoop:
         """Stop waiting on sub. It stays matched (the ROS graph is the same) and whatever
         reaches it is left unread. Each subscription in the wait set costs every pass: in a
         controller whose code is cold at each step, a second one (the operating point, needed
-        only until it joins the run) made a pass 10-28 µs dearer (docs/design.md)."""
+        only until it joins the run) made a pass 4-15 µs dearer (docs/design.md)."""
         if self._entries.pop(sub.handle.pointer, None) is not None:
             self._handles.remove(sub.handle)
             self._wait_set = None  # rebuilt for the new size
