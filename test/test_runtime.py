@@ -278,12 +278,17 @@ def forked_controllers(domain: int) -> list[int]:
     return children
 
 
+def unrecorded_run(domain: int, logs: Path, t_end: float) -> subprocess.Popen:
+    """S2 launched without a recording, its logs in logs."""
+    return subprocess.Popen(launcher(SCENARIO, "--no-record", "--t-end", str(t_end),
+                                     "--domain-id", str(domain), "--log-dir", str(logs)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
 def test_a_controller_that_dies_during_start_up_stops_the_run_at_once(tmp_path):
     domain = free_domain_id()
     logs = tmp_path / "logs"
-    run = subprocess.Popen(launcher(SCENARIO, "--no-record", "--t-end", "0.5", "--domain-id",
-                                    str(domain), "--log-dir", str(logs)),
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = unrecorded_run(domain, logs, t_end=0.5)
     try:
         give_up = time.monotonic() + 120
         victims: list[int] = []
@@ -311,9 +316,7 @@ def test_an_unrecorded_run_makes_snapshots_for_a_reader_that_comes(tmp_path):
     a reader that subscribes mid-run gets every step's snapshot from then on."""
     domain = free_domain_id()
     logs = tmp_path / "logs"
-    run = subprocess.Popen(launcher(SCENARIO, "--no-record", "--t-end", "30", "--domain-id",
-                                    str(domain), "--log-dir", str(logs)),
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = unrecorded_run(domain, logs, t_end=30)
     try:
         assert wait_for_line(logs / "simulator.log", "running", 300)
         got = probe(observer_environment(domain), "snapshots", "30")

@@ -52,13 +52,14 @@ def _simulator() -> None:
     from spm_runtime.simulator_node import SimulatorNode
     from spm_sim.simulator import Simulator
 
-    _timed(SimulatorNode, "publish_sample", "simulator: publish the samples", counts_steps=True)
-    _timed(SimulatorNode, "collect_commands", "simulator: collect the commands")
-    _timed(SimulatorNode, "publish_snapshot", "simulator: snapshot")
-    _timed(SimulatorNode, "publish_reports", "simulator: reports")
-    _timed(SimulatorNode, "publish_status", "simulator: status")
-    _timed(SimulatorNode, "publish_new_events", "simulator: events")
-    _timed(Simulator, "advance", "simulator: DAE advance")
+    _timed_all([
+        (SimulatorNode, "publish_sample", "simulator: publish the samples"),  # counts steps
+        (SimulatorNode, "collect_commands", "simulator: collect the commands"),
+        (SimulatorNode, "publish_snapshot", "simulator: snapshot"),
+        (SimulatorNode, "publish_reports", "simulator: reports"),
+        (SimulatorNode, "publish_status", "simulator: status"),
+        (SimulatorNode, "publish_new_events", "simulator: events"),
+        (Simulator, "advance", "simulator: DAE advance")])
 
 
 def _controller() -> None:
@@ -69,13 +70,20 @@ def _controller() -> None:
     from spm_runtime.spin import TakeLoop
     from spm_runtime.wire import CommandEncoder, MeasurementDecoder
 
-    _timed(TakeLoop, "spin_once", "controller: loop pass (all below)")
-    _timed(ControllerNode, "on_bytes", "controller: on_bytes (all below)", counts_steps=True)
-    _timed(MeasurementDecoder, "decode", "controller: decode")
-    _timed(LocalController, "update", "controller: update")
-    _timed(CommandEncoder, "encode", "controller: command bytes")
-    _timed(Publisher, "publish", "controller: publish (command, status)")
-    _timed(ControllerNode, "publish_status", "controller: status")
+    _timed_all([
+        (ControllerNode, "on_bytes", "controller: on_bytes (all below)"),  # counts steps
+        (TakeLoop, "spin_once", "controller: loop pass (all below)"),
+        (MeasurementDecoder, "decode", "controller: decode"),
+        (LocalController, "update", "controller: update"),
+        (CommandEncoder, "encode", "controller: command bytes"),
+        (Publisher, "publish", "controller: publish (command, status)"),
+        (ControllerNode, "publish_status", "controller: status")])
+
+
+def _timed_all(table: list[tuple[type, str, str]]) -> None:
+    """Wrap each (class, method, phase); the first one's calls count the steps."""
+    for k, (owner, name, phase) in enumerate(table):
+        _timed(owner, name, phase, counts_steps=k == 0)
 
 
 PATCHES = {"spm_runtime.simulator_node": _simulator, "spm_runtime.controller_node": _controller}
