@@ -5,7 +5,9 @@ In each process of the run, once spm_runtime.simulator_node or spm_runtime.contr
 imported, some of its methods are wrapped to add up their thread CPU (time.thread_time_ns) and
 wall time (time.perf_counter_ns); every REPORT_EVERY steps the process prints its totals as one
 line, ``PHASE-ACCOUNT <json>``, to its log. The wrappers cost a frame and two clock pairs per
-call, which the account reports as phase "timer".
+call, which the account reports as phase "timer". Being first on the path, this module
+takes the place of the interpreter's own sitecustomize in the profiled run's processes
+(Debian's only installs apport's exception hook when apport is there).
 """
 
 from __future__ import annotations
