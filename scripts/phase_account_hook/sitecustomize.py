@@ -12,8 +12,8 @@ takes the place of the interpreter's own sitecustomize in the profiled run's pro
 
 from __future__ import annotations
 
-import importlib
 import importlib.abc
+import importlib.util
 import json
 import sys
 import time
@@ -102,6 +102,8 @@ class _AfterImport(importlib.abc.MetaPathFinder):
             spec = importlib.util.find_spec(fullname)
         finally:
             sys.meta_path.insert(0, self)
+        if spec is None or spec.loader is None:
+            return None  # not importable: the import fails as it would without the hook
         loader = spec.loader
         exec_module = loader.exec_module
 
