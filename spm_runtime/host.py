@@ -94,7 +94,10 @@ def follow(procs: ProcessSet, watcher: StatusWatcher, progress: Progress, stop: 
     the simulator in time (1)."""
     started = time.monotonic()
     while not stop.requested:
-        watcher.take_all(0.2)
+        if progress.running_since is None:
+            watcher.take_all(0.2)
+        else:
+            watcher.follow_for(0.2)
         if progress.final is not None:
             return 0
         if not procs.running("controller"):

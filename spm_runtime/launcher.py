@@ -431,22 +431,32 @@ class Progress:
         self.stream = stream
         self.tty = stream.isatty()
         self.last = None
+        self.shown = None
         self.last_print = 0.0
         self.final = None
         self.running_since: float | None = None
         self.done_at: float | None = None
 
     def update(self, status) -> None:
+        """A status taken (shown by :meth:`show`)."""
         self.last = status
         if status.state >= 1 and self.running_since is None:
             self.running_since = time.monotonic()
         if status.state >= 2:
             self.final = status
             self.done_at = self.done_at or time.monotonic()
+
+    def show(self) -> None:
+        """The newest status as the progress line: at most every 0.2 s on a terminal, every 5 s
+        otherwise, and the run's end."""
+        status = self.last
+        if status is None or status is self.shown:
+            return
         now = time.monotonic()
         if now - self.last_print < (0.2 if self.tty else 5.0) and status.state < 2:
             return
         self.last_print = now
+        self.shown = status
         if status.state == 0:
             text = f"handshake: {status.machines_ready}/{status.machines_total} controllers ready"
         else:
@@ -469,6 +479,7 @@ class StatusWatcher:
     it is discovered with everyone else and sees the run from its first step."""
 
     def __init__(self, env: dict[str, str], progress: Progress) -> None:
+        self.progress = progress
         # Fast DDS reads its profile from the environment: this process joins the run's
         # domain with the same settings as its children.
         for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "RMW_IMPLEMENTATION",
@@ -494,6 +505,21 @@ class StatusWatcher:
     def take_all(self, timeout: float) -> None:
         """Wait up to timeout for a status message, then take whatever is waiting."""
         self.loop.spin_once(timeout_sec=timeout)
+        self.progress.show()
+
+    def take_waiting(self) -> None:
+        """Take every status waiting, without waiting (at most the subscription's depth: the
+        newest ones, the last of a run among them)."""
+        while self.loop.spin_once(timeout_sec=0):
+            pass
+        self.progress.show()
+
+    def follow_for(self, seconds: float) -> None:
+        """Sleep, then take what came meanwhile. While a run steps, a status comes every step:
+        waking for each cost the launcher 0.3-0.5 ms of CPU per step (docs/design.md), taken
+        from the two cores the run shares; the progress line needs a few a second."""
+        time.sleep(max(0.0, seconds))
+        self.take_waiting()
 
     def close(self) -> None:
         self.loop.shutdown()
@@ -511,11 +537,14 @@ def watch(procs: ProcessSet, watcher: StatusWatcher, progress: Progress,
     next_check = 0.0
     try:
         while sim.poll() is None and not stop.requested:
-            watcher.take_all(0.1)
+            if progress.running_since is None:  # each status as it comes: the first of the
+                watcher.take_all(0.1)           # run times the start-up
+            else:
+                watcher.follow_for(next_check - time.monotonic())
             if progress.running_since is not None and not procs.memory_mb:
                 procs.memory_mb = {name: pss_mb(p.pid) for name, p in procs.procs.items()}
-            if time.monotonic() < next_check:  # a status arrives every step: look at the
-                continue                       # 54 children's /proc entries 5 times a second
+            if time.monotonic() < next_check:  # the 54 children's /proc entries are looked
+                continue                       # at 5 times a second
             next_check = time.monotonic() + CHILD_CHECK_S
             failed = deaths.check(procs, started=progress.running_since is not None)
             if failed is not None:
