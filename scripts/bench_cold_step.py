@@ -13,9 +13,10 @@ between them (64 MB: more than this machine's last-level cache).
 Parts: decoding the sample, the controller's update (guard, E'_q source, control law), the
 command's bytes (encode + tag), publish, the status (its share per step: every 10th step),
 the whole ``on_bytes`` (another series of steps; not the sum: each part is also timed by
-itself, its timer included), and a pass of the launched controllers' wait-set loop
-(spm_runtime.spin.TakeLoop: wait, take, on_bytes; a third series, each sample published by
-another node of the process and delivered before the pass). ``timer`` is an empty part: what
+itself, its timer included), and a pass of the wait-set loop (spm_runtime.spin.TakeLoop:
+wait, take, on_bytes; a third series, each sample published by another node of the process
+and delivered before the pass; the launched controllers' loop until they answered from the
+DDS thread, `--controller-loop waitset` now). ``timer`` is an empty part: what
 a pair of readings costs.
 
 With ``--previous DIR`` (a source tree of another commit, e.g. ``git archive REV | tar -x -C

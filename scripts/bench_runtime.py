@@ -53,6 +53,10 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {
     "message-objects": (["--no-record", "--wire", "messages"], False),
     "executor-loops": (["--no-record", "--controller-loop", "executor",
                         "--simulator-loop", "executor"], False),
+    # the launched controllers served by a wait-set loop instead of answering from the
+    # middleware's callbacks
+    "waitset-loop": (["--no-record", "--controller-loop", "waitset"], False),
+    "waitset-loop+rec": (["--controller-loop", "waitset"], False),
     "shm": (["--no-record", "--dds-profile", "{shm_profile}"], False),
     "peers-discovery": (["--no-record", "--discovery", "peers"], False),
     # the same exchange with u = 0 from every controller (kind none): what the AEC law and its
@@ -67,7 +71,7 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {
     "composed-peers-discovery": (["--no-record", "--composed", "--discovery", "peers"], False),
 }
 DEFAULT_CONFIGS = ("previous,previous+rec,new,new+rec,new+recorder-process,reliable-qos,"
-                   "message-objects,executor-loops,previous-composed,composed,composed+rec,composed-dds")
+                   "message-objects,executor-loops,waitset-loop,previous-composed,composed,composed+rec,composed-dds")
 TARGETS = {"processes": 100.0, "composed": 300.0}  # steps/s, the runtime issue's targets
 
 

@@ -10,6 +10,8 @@ before the next round (the simulator's lockstep with its N controllers, and noth
   each side spun by the project's wait-set loop (spm_runtime.spin.TakeLoop), every process in
   its own DDS participant with the launcher's DDS profile: what rclpy, rcl, rmw_fastrtps and
   Fast DDS add.
+- ``rclpy-callback``: the same, the peers answering in the DDS thread that received each
+  message (spm_runtime.spin.CallbackLoop, as the launched controllers do).
 
 Printed per transport: rounds/s, the driver's CPU per message sent and received, the peers'
 CPU per answer (from /proc schedstat, the whole process: every thread), over the measured
@@ -18,6 +20,7 @@ The difference is the middleware's share of the runtime's CPU account (docs/desi
 "Performance").
 
     .venv/bin/python scripts/bench_transport.py [--peers 54] [--rounds 1000]
+        [--transports udp,rclpy,rclpy-callback]  (in this order; a name twice runs it twice)
 """
 
 from __future__ import annotations
@@ -83,13 +86,16 @@ def udp_round_trips(peers: int, rounds: int) -> dict[str, float]:
 
 
 # ----------------------------------------------------------------------------- rclpy
-def rclpy_peer(index: int) -> None:
+PEER_LOOPS = {"rclpy": "waitset", "rclpy-callback": "callback"}  # transport -> peers' loop
+
+
+def rclpy_peer(index: int, loop_kind: str) -> None:
     """One peer process: answer each message on /bench_transport/m/<index>."""
     import rclpy
     from spm_msgs.msg import ExcitationCommand, MachineMeasurement
 
     from spm_runtime.qos import lockstep_profiles
-    from spm_runtime.spin import TakeLoop
+    from spm_runtime.spin import CallbackLoop, TakeLoop
 
     rclpy.init()
     node = rclpy.create_node(f"bench_peer_{index}")
@@ -97,7 +103,7 @@ def rclpy_peer(index: int) -> None:
     pub = node.create_publisher(ExcitationCommand, TOPIC.format("c", index), qos)
     node.create_subscription(MachineMeasurement, TOPIC.format("m", index), pub.publish, qos,
                              raw=True)
-    loop = TakeLoop()
+    loop = CallbackLoop() if loop_kind == "callback" else TakeLoop()
     loop.add_node(node)
     while rclpy.ok():
         loop.spin_once(timeout_sec=0.1)
@@ -107,15 +113,15 @@ def rclpy_peer(index: int) -> None:
     os._exit(0)
 
 
-def rclpy_round_trips(peers: int, rounds: int) -> dict[str, float]:
+def rclpy_round_trips(peers: int, rounds: int, loop_kind: str) -> dict[str, float]:
     import rclpy
     from spm_msgs.msg import ExcitationCommand, MachineMeasurement
 
     from spm_runtime.qos import lockstep_profiles
     from spm_runtime.spin import TakeLoop
 
-    procs = [subprocess.Popen([sys.executable, __file__, "--peer", str(k)])
-             for k in range(peers)]
+    procs = [subprocess.Popen([sys.executable, __file__, "--peer", str(k), "--peer-loop",
+                               loop_kind]) for k in range(peers)]
     rclpy.init()
     node = rclpy.create_node("bench_driver")
     qos, _ = lockstep_profiles(False)
@@ -193,11 +199,18 @@ def main() -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--peers", type=int, default=54)
     parser.add_argument("--rounds", type=int, default=1000)
+    parser.add_argument("--transports", default="udp,rclpy,rclpy-callback",
+                        help=f"comma-separated, of: udp, {', '.join(PEER_LOOPS)}")
     parser.add_argument("--peer", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--peer-loop", default="waitset", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.peer is not None:
-        rclpy_peer(args.peer)
+        rclpy_peer(args.peer, args.peer_loop)
         return 0
+    transports = args.transports.split(",")
+    unknown = set(transports) - {"udp", *PEER_LOOPS}
+    if unknown:
+        parser.error(f"--transports: unknown {', '.join(sorted(unknown))}")
     if "ROS_DOMAIN_ID" not in os.environ:  # a run of its own, as the launcher's
         from spm_runtime.dds import free_domain_id, ros_environment
         from spm_runtime.launcher import find_this_prefix
@@ -206,11 +219,14 @@ def main() -> int:
         os.execvpe(sys.executable, [sys.executable, *sys.argv], {**os.environ, **env})
     print(f"lockstep rounds: 1 driver, {args.peers} peer processes, {args.rounds} rounds, "
           f"~200-byte messages each way; CPU from /proc schedstat (every thread)")
-    print(f"{'transport':<10} {'rounds/s':>9} {'driver µs/peer':>14} {'peer µs/answer':>15} "
+    print(f"{'transport':<15} {'rounds/s':>9} {'driver µs/peer':>14} {'peer µs/answer':>15} "
           f"{'total ms/round':>15}")
-    for name, run in (("udp", udp_round_trips), ("rclpy", rclpy_round_trips)):
-        r = run(args.peers, args.rounds)
-        print(f"{name:<10} {r['rounds_per_s']:>9.0f} {r['driver_us_per_peer']:>14.1f} "
+    for name in transports:
+        if name == "udp":
+            r = udp_round_trips(args.peers, args.rounds)
+        else:
+            r = rclpy_round_trips(args.peers, args.rounds, PEER_LOOPS[name])
+        print(f"{name:<15} {r['rounds_per_s']:>9.0f} {r['driver_us_per_peer']:>14.1f} "
               f"{r['peer_us_per_answer']:>15.1f} {r['total_ms_per_round']:>15.2f}", flush=True)
     return 0
 

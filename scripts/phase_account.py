@@ -3,8 +3,9 @@
 
 Runs ``spm_aec run`` with ``scripts/phase_account_hook`` first on the run's PYTHONPATH: its
 ``sitecustomize`` wraps the simulator's phases (publishing the samples, collecting the
-commands, the DAE advance, snapshot, status, ...) and each controller's (the wait-set loop's
-pass, decode, update, command bytes, publish, status) and has every process print its totals
+commands, the DAE advance, snapshot, status, ...) and each controller's (decode, update,
+command bytes, publish, status; the wait-set loop's pass with ``-- --controller-loop
+waitset``) and has every process print its totals
 to its log; this script reads the logs after the run and prints, per phase, µs of thread CPU
 and of wall time per step (controllers: the mean over them). A phase's wall time beyond its
 CPU is time its thread waited: for a message, or for a core (56 processes on 2).

@@ -39,7 +39,12 @@ from spm_runtime.qos import (
     profile,
 )
 from spm_runtime.routes import Route
-from spm_runtime.spin import TakeLoop, install_sigterm_as_shutdown, spin_until_shutdown
+from spm_runtime.spin import (
+    CallbackLoop,
+    TakeLoop,
+    install_sigterm_as_shutdown,
+    spin_until_shutdown,
+)
 from spm_runtime.throttle import Throttle
 from spm_runtime.wire import (
     WIRES,
@@ -301,6 +306,7 @@ class ControllerNode(Node):
 
 LEAN_FLAG = "--lean"  # before --ros-args; the launcher passes one of these two
 NO_PARAMETER_SERVICES_FLAG = "--no-parameter-services"  # the previous design's only saving
+CALLBACK_LOOP_FLAG = "--callback-loop"  # with LEAN_FLAG
 
 
 def parameter_services_requested(args: list[str] | None) -> bool:
@@ -323,10 +329,17 @@ def lean_requested(args: list[str] | None) -> bool:
 SLICE_S = 0.1  # the loop looks at rclpy.ok() (Ctrl-C, SIGTERM) at least this often
 
 
-def spin_lean(nodes: list[Node]) -> None:
-    """Serve the nodes' subscriptions with one wait set until shutdown (Ctrl-C, SIGTERM)."""
+def callback_loop_requested(args: list[str] | None) -> bool:
+    """Whether a lean node's messages are handled in the middleware's threads
+    (spm_runtime.spin.CallbackLoop) instead of a wait-set loop."""
+    return CALLBACK_LOOP_FLAG in remove_ros_args(sys.argv if args is None else args)
+
+
+def spin_lean(nodes: list[Node], callbacks: bool = False) -> None:
+    """Serve the nodes' subscriptions until shutdown (Ctrl-C, SIGTERM): one wait set, or
+    the middleware's callbacks."""
     install_sigterm_as_shutdown()
-    loop = TakeLoop()
+    loop: TakeLoop | CallbackLoop = CallbackLoop() if callbacks else TakeLoop()
     for node in nodes:
         loop.add_node(node)
     try:
@@ -336,11 +349,11 @@ def spin_lean(nodes: list[Node]) -> None:
         loop.shutdown()
 
 
-def spin(nodes: list[Node], lean: bool) -> None:
-    """Lean nodes have only subscriptions: the wait-set loop; others (parameter services,
-    /clock) the executor."""
+def spin(nodes: list[Node], lean: bool, callbacks: bool = False) -> None:
+    """Lean nodes have only subscriptions: the wait-set loop or the middleware's callbacks;
+    others (parameter services, /clock) the executor."""
     if lean:
-        spin_lean(nodes)
+        spin_lean(nodes, callbacks)
     else:
         spin_until_shutdown(nodes)
 
@@ -360,7 +373,7 @@ def main(args: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         return 130
     try:
-        spin([node], lean)
+        spin([node], lean, callback_loop_requested(args))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -44,7 +44,11 @@ from spm_runtime.auth import (
     run_key_file,
     write_machine_key_files,
 )
-from spm_runtime.controller_node import LEAN_FLAG, NO_PARAMETER_SERVICES_FLAG
+from spm_runtime.controller_node import (
+    CALLBACK_LOOP_FLAG,
+    LEAN_FLAG,
+    NO_PARAMETER_SERVICES_FLAG,
+)
 from spm_runtime.dds import (
     DISCOVERY_MODES,
     MAX_DOMAIN_ID,
@@ -83,6 +87,9 @@ from spm_sim.simulator import Simulator
 from spm_sim.spm_model import EXCITER_INPUTS
 
 LOG = logging.getLogger("spm_aec.launch")
+# launched controllers: lean nodes answering from the middleware's callbacks or served by a
+# wait-set loop (spm_runtime.spin), or the executor with the endpoints ros2 run nodes have
+CONTROLLER_LOOPS = ("callback", "waitset", "executor")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -154,10 +161,11 @@ def build_parser() -> argparse.ArgumentParser:
                         default="best-effort",
                         help="measurement/command QoS: best effort with the lockstep's own "
                              "re-sends (default), or DDS reliability")
-    levers.add_argument("--controller-loop", choices=("lean", "executor"), default="lean",
-                        help="launched controllers: wait-set loop without /rosout, "
-                             "parameter-event and /clock endpoints (lean, default), or the "
-                             "executor with them")
+    levers.add_argument("--controller-loop", choices=CONTROLLER_LOOPS, default="callback",
+                        help="launched controllers, nodes without /rosout, parameter-event "
+                             "and /clock endpoints answering each sample in the middleware's "
+                             "thread that received it (callback, default) or from a wait-set "
+                             "loop (waitset); or the executor with those endpoints")
     levers.add_argument("--simulator-loop", choices=LOOPS, default="waitset",
                         help="how the simulator (and, composed, the controllers) are spun")
     levers.add_argument("--composed-transport", choices=TRANSPORTS, default="direct",
@@ -192,7 +200,7 @@ class RunPlan:
     dds_profile: Path | None = None
     wire: str = "bytes"
     lockstep_reliable: bool = False
-    lean_controllers: bool = True
+    controller_loop: str = "callback"  # CONTROLLER_LOOPS
     simulator_loop: str = "waitset"
     drop_fraction: float = 0.0
     deployment: Deployment | None = None  # a run across hosts; None: everything here
@@ -203,6 +211,10 @@ class RunPlan:
     respawn: bool = False  # restart controllers that die during the run
     composed_transport: str = "direct"  # spm_runtime.routes.TRANSPORTS
     discovery: str = "server"  # DISCOVERY_MODES, or "profile" (--dds-profile, a deployment's)
+
+    @property
+    def lean_controllers(self) -> bool:
+        return self.controller_loop != "executor"
 
     @property
     def kind_label(self) -> str:
@@ -294,7 +306,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     return RunPlan(scenario, kinds, params_file, machine_params, output, log_dir, domain,
                    args.composed, overrides, args.stats_json, args.spawn, recorder,
                    args.dds_profile, args.wire, args.lockstep_qos == "reliable",
-                   args.controller_loop == "lean", args.simulator_loop, args.drop_fraction,
+                   args.controller_loop, args.simulator_loop, args.drop_fraction,
                    deployment, deployment.simulator if deployment else "", links_json,
                    key_file=args.key_file, respawn=args.respawn,
                    composed_transport=args.composed_transport,
@@ -348,15 +360,17 @@ def lockstep_params(plan: RunPlan) -> list[str]:
     return ros_param("wire", plan.wire) + ros_param("lockstep_reliable", plan.lockstep_reliable)
 
 
-def controller_flag(plan: RunPlan) -> str:
-    """Lean controllers (wait-set loop, no /rosout or parameter endpoints), or the executor
-    without parameter services (the previous design)."""
-    return LEAN_FLAG if plan.lean_controllers else NO_PARAMETER_SERVICES_FLAG
+def controller_flags(plan: RunPlan) -> list[str]:
+    """Lean controllers (no /rosout or parameter endpoints; a wait-set loop, or the
+    middleware's callbacks), or the executor without parameter services (the previous
+    design)."""
+    return {"callback": [LEAN_FLAG, CALLBACK_LOOP_FLAG], "waitset": [LEAN_FLAG],
+            "executor": [NO_PARAMETER_SERVICES_FLAG]}[plan.controller_loop]
 
 
 def controller_args(plan: RunPlan, machine: MachineId) -> list[str]:
     """ROS arguments of a machine's controller."""
-    args = [controller_flag(plan), "--ros-args", "-r", f"__ns:={machine.namespace}",
+    args = [*controller_flags(plan), "--ros-args", "-r", f"__ns:={machine.namespace}",
             "-r", f"__node:={CONTROLLER_NODE}", "--params-file", str(plan.params_file)]
     args += ros_param("start_type_description_service", False)
     args += ros_param("machine_index", int(machine)) + ros_param("n_machines", len(plan.kinds))
@@ -377,7 +391,9 @@ def composed_args(plan: RunPlan) -> list[str]:
     kinds = sorted(set(plan.kinds))
     if len(kinds) != 1:
         raise ValueError("composed mode needs one controller kind for all machines")
-    args = [controller_flag(plan), "--ros-args", "--params-file", str(plan.params_file)]
+    # the simulator's loop serves the composed process's controller nodes
+    flag = LEAN_FLAG if plan.lean_controllers else NO_PARAMETER_SERVICES_FLAG
+    args = [flag, "--ros-args", "--params-file", str(plan.params_file)]
     machines = ",".join(str(int(m)) for m in MachineId.all(len(plan.kinds)))
     args += ["-p", f"machines:=[{machines}]"]
     args += ros_param("kind", kinds[0]) + ros_param("n_machines", len(plan.kinds))

@@ -10,11 +10,19 @@ simulator): one rcl wait set over their subscriptions (as rclpy's own ``wait_for
 uses one), and what is waiting is taken and handled in one pass, one message per ready
 subscription. It does no timers, services or futures; nodes that need those (a ``ros2 run``
 controller with its parameter services, the recorder) use the executor.
+
+:class:`CallbackLoop` serves the launched controllers: each message is taken and handled in
+the middleware's thread that received it, through rcl's on-new-message callback; the main
+thread only sleeps until shutdown.
 """
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import signal
+import threading
+import time
 from collections.abc import Callable, Iterable
 from typing import Any, Protocol
 
@@ -138,6 +146,112 @@ class TakeLoop:
         if self._guard is not None:
             self._guard.destroy()
             self._guard = None
+
+
+# rcl_event_callback_t (rmw/event_callback_type.h): void (*)(const void * user_data,
+# size_t number_of_events)
+EVENT_CALLBACK = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_size_t)
+
+
+@functools.cache
+def rcl_library() -> ctypes.CDLL:
+    """librcl as rclpy loaded it (the dynamic loader finds a loaded library by its soname).
+    ctypes.CDLL releases the GIL during each call: a middleware thread waiting for the GIL
+    inside a callback can finish while this process's main thread sets a callback."""
+    _rclpy.WaitSet  # noqa: B018 (rclpy's extension, and with it librcl, loaded first)
+    lib = ctypes.CDLL("librcl.so")
+    lib.rcl_subscription_set_on_new_message_callback.argtypes = [
+        ctypes.c_void_p, EVENT_CALLBACK, ctypes.c_void_p]
+    lib.rcl_subscription_set_on_new_message_callback.restype = ctypes.c_int
+    return lib
+
+
+def keep_thread_state() -> None:
+    """Called in a thread that Python did not start, inside a ctypes callback: the thread
+    keeps the Python thread state ctypes made for the call. Otherwise each call makes and
+    frees one (PyGILState_Ensure/Release around the callback, the count back at zero)."""
+    ctypes.pythonapi.PyGILState_Ensure()
+
+
+class CallbackLoop:
+    """The subscriptions of some nodes, each message taken and handled by the middleware
+    thread that received it (rcl_subscription_set_on_new_message_callback, the hook rclpy's
+    EventsExecutor is built on): no wait set, and one thread woken per message instead of
+    two (Fast DDS's receive thread, then the process's main thread waiting on a wait set).
+    The main thread only sleeps in :meth:`spin_once` until shutdown; an exception raised by
+    a callback is raised there.
+
+    The callbacks of all subscriptions run one at a time (a lock): whatever thread delivers
+    them, a node's state is never touched by two at once.
+    """
+
+    def __init__(self) -> None:
+        self._lib = rcl_library()
+        self._lock = threading.Lock()
+        # pointer -> (handle, its C callback, still served); the C callbacks kept alive here
+        self._entries: dict[int, list[Any]] = {}
+        self._error: BaseException | None = None
+        self._kept: set[int] = set()  # middleware threads that keep their Python thread state
+
+    def add_node(self, node: Node) -> None:
+        """The node's subscriptions; a node with ``stop_waiting_on`` is given :meth:`retire`
+        (as TakeLoop.add_node)."""
+        for sub in node.subscriptions:
+            self.add(sub, sub.callback)
+        if hasattr(node, "stop_waiting_on"):
+            node.stop_waiting_on = self.retire
+
+    def add(self, sub: Subscription, callback: Callable[[Any], None]) -> None:
+        handle, msg_type, raw = sub.handle, sub.msg_type, sub.raw
+        entry: list[Any] = [handle, None, True]
+        lock, kept = self._lock, self._kept
+
+        def on_new_messages(_user_data: int | None, count: int) -> None:
+            if threading.get_ident() not in kept:
+                keep_thread_state()
+                kept.add(threading.get_ident())
+            with lock:
+                if not entry[2] or self._error is not None:
+                    return  # retired: left unread
+                try:
+                    for _ in range(count):
+                        taken = handle.take_message(msg_type, raw)
+                        if taken is None:
+                            break
+                        callback(taken[0])
+                except BaseException as exc:  # raised in the main thread, by spin_once
+                    self._error = exc
+
+        entry[1] = EVENT_CALLBACK(on_new_messages)
+        self._entries[handle.pointer] = entry
+        self._set(handle, entry[1])
+
+    def retire(self, sub: Subscription) -> None:
+        """Stop handling sub's messages; it stays matched and what reaches it is left unread.
+        Called from a callback too: it only marks the entry (setting rcl's callback there
+        would wait for the lock of another subscription's delivery)."""
+        entry = self._entries.get(sub.handle.pointer)
+        if entry is not None:
+            entry[2] = False
+
+    def spin_once(self, timeout_sec: float | None = None) -> int:
+        """Sleep up to timeout_sec (the callbacks run meanwhile); raise a callback's error."""
+        time.sleep(SLICE_S if timeout_sec is None else timeout_sec)
+        if self._error is not None:
+            raise self._error
+        return 0
+
+    def shutdown(self) -> None:
+        """No more callbacks: rcl's callback cleared on each subscription (a delivery in
+        progress finishes first)."""
+        for handle, _, _ in self._entries.values():
+            self._set(handle, None)
+
+    def _set(self, handle: Any, callback: Any) -> None:
+        ret = self._lib.rcl_subscription_set_on_new_message_callback(
+            handle.pointer, callback if callback is not None else EVENT_CALLBACK(), None)
+        if ret != 0:
+            raise RuntimeError(f"rcl_subscription_set_on_new_message_callback returned {ret}")
 
 
 def make_loop(kind: str) -> Loop:

@@ -74,6 +74,7 @@ def _controller() -> None:
 
     _timed_all([
         (ControllerNode, "on_bytes", "controller: on_bytes (all below)"),  # counts steps
+        # with --controller-loop waitset only: the default answers in the DDS thread
         (TakeLoop, "spin_once", "controller: loop pass (all below)"),
         (MeasurementDecoder, "decode", "controller: decode"),
         (LocalController, "update", "controller: update"),
