@@ -173,6 +173,16 @@ def keep_thread_state() -> None:
     ctypes.pythonapi.PyGILState_Ensure()
 
 
+class _Served:
+    """A subscription of a CallbackLoop: its handle, the C callback rcl holds (kept alive
+    here), whether it was retired."""
+
+    __slots__ = ("c_callback", "handle", "retired")
+
+    def __init__(self, handle: Any) -> None:
+        self.handle, self.c_callback, self.retired = handle, None, False
+
+
 class CallbackLoop:
     """The subscriptions of some nodes, each message taken and handled by the middleware
     thread that received it (rcl_subscription_set_on_new_message_callback, the hook rclpy's
@@ -188,8 +198,7 @@ class CallbackLoop:
     def __init__(self) -> None:
         self._lib = rcl_library()
         self._lock = threading.Lock()
-        # pointer -> (handle, its C callback, still served); the C callbacks kept alive here
-        self._entries: dict[int, list[Any]] = {}
+        self._entries: dict[int, _Served] = {}  # by the subscription handle's pointer
         self._error: BaseException | None = None
         self._kept: set[int] = set()  # middleware threads that keep their Python thread state
 
@@ -203,7 +212,7 @@ class CallbackLoop:
 
     def add(self, sub: Subscription, callback: Callable[[Any], None]) -> None:
         handle, msg_type, raw = sub.handle, sub.msg_type, sub.raw
-        entry: list[Any] = [handle, None, True]
+        entry = _Served(handle)
         lock, kept = self._lock, self._kept
 
         def on_new_messages(_user_data: int | None, count: int) -> None:
@@ -211,7 +220,7 @@ class CallbackLoop:
                 keep_thread_state()
                 kept.add(threading.get_ident())
             with lock:
-                if not entry[2] or self._error is not None:
+                if entry.retired or self._error is not None:
                     return  # retired: left unread
                 try:
                     for _ in range(count):
@@ -222,9 +231,9 @@ class CallbackLoop:
                 except BaseException as exc:  # raised in the main thread, by spin_once
                     self._error = exc
 
-        entry[1] = EVENT_CALLBACK(on_new_messages)
+        entry.c_callback = EVENT_CALLBACK(on_new_messages)
         self._entries[handle.pointer] = entry
-        self._set(handle, entry[1])
+        self._set(handle, entry.c_callback)
 
     def retire(self, sub: Subscription) -> None:
         """Stop handling sub's messages; it stays matched and what reaches it is left unread.
@@ -232,7 +241,7 @@ class CallbackLoop:
         would wait for the lock of another subscription's delivery)."""
         entry = self._entries.get(sub.handle.pointer)
         if entry is not None:
-            entry[2] = False
+            entry.retired = True
 
     def spin_once(self, timeout_sec: float | None = None) -> int:
         """Sleep up to timeout_sec (the callbacks run meanwhile); raise a callback's error."""
@@ -244,8 +253,8 @@ class CallbackLoop:
     def shutdown(self) -> None:
         """No more callbacks: rcl's callback cleared on each subscription (a delivery in
         progress finishes first)."""
-        for handle, _, _ in self._entries.values():
-            self._set(handle, None)
+        for entry in self._entries.values():
+            self._set(entry.handle, None)
 
     def _set(self, handle: Any, callback: Any) -> None:
         ret = self._lib.rcl_subscription_set_on_new_message_callback(
