@@ -82,7 +82,26 @@ class Loop(Protocol):
     def spin_once(self, timeout_sec: float | None = None) -> Any: ...
 
 
-class TakeLoop:
+class SubscriptionLoop:
+    """What the two loops below share: a node is served by its subscriptions, each added with
+    its callback, and one that is no more needed can be retired."""
+
+    def add_node(self, node: Node) -> None:
+        """The node's subscriptions. A node with a ``stop_waiting_on`` attribute (a controller
+        node) is given :meth:`retire` there, for a subscription it needs no more."""
+        for sub in node.subscriptions:
+            self.add(sub, sub.callback)
+        if hasattr(node, "stop_waiting_on"):
+            node.stop_waiting_on = self.retire
+
+    def add(self, sub: Subscription, callback: Callable[[Any], None]) -> None:
+        raise NotImplementedError
+
+    def retire(self, sub: Subscription) -> None:
+        raise NotImplementedError
+
+
+class TakeLoop(SubscriptionLoop):
     """The subscriptions of some nodes in one wait set; each pass takes everything waiting."""
 
     def __init__(self, context: Any = None, sigint: bool = True) -> None:
@@ -93,14 +112,6 @@ class TakeLoop:
         self._handles: list[Any] = []
         self._guard = SignalHandlerGuardCondition(self._context) if sigint else None
         self._wait_set: Any = None
-
-    def add_node(self, node: Node) -> None:
-        """The node's subscriptions. A node with a ``stop_waiting_on`` attribute (a controller
-        node) is given :meth:`retire` there, for a subscription it needs no more."""
-        for sub in node.subscriptions:
-            self.add(sub, sub.callback)
-        if hasattr(node, "stop_waiting_on"):
-            node.stop_waiting_on = self.retire
 
     def add(self, sub: Subscription, callback: Callable[[Any], None]) -> None:
         self._entries[sub.handle.pointer] = (sub.handle, sub.msg_type, sub.raw, callback)
@@ -183,7 +194,7 @@ class _Served:
         self.handle, self.c_callback, self.retired = handle, None, False
 
 
-class CallbackLoop:
+class CallbackLoop(SubscriptionLoop):
     """The subscriptions of some nodes, each message taken and handled by the middleware
     thread that received it (rcl_subscription_set_on_new_message_callback, the hook rclpy's
     EventsExecutor is built on): no wait set, and one thread woken per message instead of
@@ -201,14 +212,6 @@ class CallbackLoop:
         self._entries: dict[int, _Served] = {}  # by the subscription handle's pointer
         self._error: BaseException | None = None
         self._kept: set[int] = set()  # middleware threads that keep their Python thread state
-
-    def add_node(self, node: Node) -> None:
-        """The node's subscriptions; a node with ``stop_waiting_on`` is given :meth:`retire`
-        (as TakeLoop.add_node)."""
-        for sub in node.subscriptions:
-            self.add(sub, sub.callback)
-        if hasattr(node, "stop_waiting_on"):
-            node.stop_waiting_on = self.retire
 
     def add(self, sub: Subscription, callback: Callable[[Any], None]) -> None:
         handle, msg_type, raw = sub.handle, sub.msg_type, sub.raw

@@ -1,5 +1,6 @@
-"""The wait-set loop (spm_runtime.spin.TakeLoop) with real rclpy in this process: what it
-serves, and a subscription left out of its waits once its node needs it no more."""
+"""The wait-set loop and the callback loop (spm_runtime.spin.TakeLoop, CallbackLoop) with real
+rclpy in this process: what they serve, a subscription left out once its node needs it no
+more, and (the callback loop) a handler's error raised in the main thread."""
 
 import dataclasses
 import os
@@ -15,7 +16,7 @@ from std_msgs.msg import String
 from spm_runtime.auth import RunKeys, write_key_file
 from spm_runtime.controller_node import ControllerNode
 from spm_runtime.dds import free_domain_id, ros_environment
-from spm_runtime.spin import CallbackLoop, TakeLoop
+from spm_runtime.spin import CallbackLoop, Loop, TakeLoop
 from spm_runtime.wire import MeasurementEncoder, OutgoingSample
 from spm_sim.interface import MachineId
 from spm_sim.scenario import load_scenario
@@ -35,7 +36,7 @@ def ros(monkeypatch):
     rclpy.shutdown()
 
 
-def serve_until(loop: TakeLoop, done, timeout_s: float = 10.0) -> None:
+def serve_until(loop: Loop, done, timeout_s: float = 10.0) -> None:
     give_up = time.monotonic() + timeout_s
     while not done() and time.monotonic() < give_up:
         loop.spin_once(timeout_sec=0.05)
@@ -91,12 +92,6 @@ def test_a_controller_stops_waiting_for_the_operating_point_once_it_has_joined(r
     node.destroy_node()
 
 
-def serve_callbacks_until(loop: CallbackLoop, done, timeout_s: float = 10.0) -> None:
-    give_up = time.monotonic() + timeout_s
-    while not done() and time.monotonic() < give_up:
-        loop.spin_once(timeout_sec=0.02)
-
-
 def test_the_callback_loop_handles_each_message_once_in_order_until_retired(ros):
     """(In one process Fast DDS delivers in the publishing thread: which thread handles a
     message between processes is the runs' part.)"""
@@ -112,19 +107,19 @@ def test_the_callback_loop_handles_each_message_once_in_order_until_retired(ros)
     pub_b = sender.create_publisher(String, "/spin_test/cb_b", QOS)
     loop = CallbackLoop()
     loop.add_node(node)
-    serve_callbacks_until(loop, lambda: pub_a.get_subscription_count()
-                          and pub_b.get_subscription_count())
+    serve_until(loop, lambda: pub_a.get_subscription_count()
+                and pub_b.get_subscription_count())
     for k in range(5):
         pub_a.publish(String(data=str(k)))
         pub_b.publish(String(data=str(k)))
-    serve_callbacks_until(loop, lambda: len(got["a"]) == 5 and len(got["b"]) == 5)
+    serve_until(loop, lambda: len(got["a"]) == 5 and len(got["b"]) == 5)
     assert got["a"] == got["b"] == ["0", "1", "2", "3", "4"]
 
     loop.retire(sub_a)  # left unread from now on, and still in the graph
     pub_a.publish(String(data="5"))
     pub_b.publish(String(data="5"))
-    serve_callbacks_until(loop, lambda: len(got["b"]) == 6)
-    serve_callbacks_until(loop, lambda: False, timeout_s=0.3)  # time for a's message too
+    serve_until(loop, lambda: len(got["b"]) == 6)
+    serve_until(loop, lambda: False, timeout_s=0.3)  # time for a's message too
     assert len(got["a"]) == 5 and got["b"][-1] == "5"
     assert sub_a in node.subscriptions and pub_a.get_subscription_count() == 1
 
@@ -146,10 +141,10 @@ def test_an_error_in_a_callback_is_raised_by_the_callback_loop_in_the_main_threa
     pub = sender.create_publisher(String, "/spin_test/cb_fail", QOS)
     loop = CallbackLoop()
     loop.add_node(node)
-    serve_callbacks_until(loop, lambda: pub.get_subscription_count())
+    serve_until(loop, lambda: pub.get_subscription_count())
     pub.publish(String(data="x"))
     with pytest.raises(ValueError, match="cannot handle x"):
-        serve_callbacks_until(loop, lambda: False, timeout_s=5.0)
+        serve_until(loop, lambda: False, timeout_s=5.0)
     loop.shutdown()
     node.destroy_node()
     sender.destroy_node()
