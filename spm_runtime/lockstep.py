@@ -281,8 +281,8 @@ class RunRecording:
         self.writer.write(self.channels[topic], data,
                           time.time_ns() if log_time_ns is None else log_time_ns)
 
-    def write_measurement(self, j: int, data: bytes) -> None:
-        self.writer.write(self._measurement[j], data, time.time_ns())
+    def write_measurement(self, j: int, data: bytes, log_time_ns: int) -> None:
+        self.writer.write(self._measurement[j], data, log_time_ns)
 
     def write_command(self, j: int, data: bytes) -> None:
         self.writer.write(self._command[j], data, time.time_ns())

@@ -324,16 +324,28 @@ class SimulatorNode(Node):
         else:
             fill_measurements(self.measurement_msgs, meas)
             self.sent = list(self.measurement_msgs)
-        record = self.recording is not None and self.recorded_step != meas.step
-        self.recorded_step = meas.step  # step 0 is sent again when the run starts
-        for j in np.flatnonzero(sample.delivered):
-            if record:
-                data = self.sent[j]
-                self.recording.write_measurement(j, data if isinstance(data, bytes)
-                                                 else serialize_message(data))
+        delivered = np.flatnonzero(sample.delivered)
+        sent_ns = time.time_ns()
+        for j in delivered:
             self.send(j)
+        self.record_sample(meas.step, delivered, sent_ns)
         self.publish_operating_points(sample.delivered)
         self.board.skip(np.flatnonzero(~sample.delivered))
+
+    def record_sample(self, step: int, delivered: np.ndarray, sent_ns: int) -> None:
+        """The samples as sent (logged at the time they were; once: step 0 is sent again when
+        the run starts), and the controllers' status taken meanwhile (54 every 10 steps).
+        After the sends, so that the controllers compute while the file takes them."""
+        if self.recording is None:
+            return
+        if self.recorded_step != step:
+            self.recorded_step = step
+            for j in delivered:
+                data = self.sent[j]
+                self.recording.write_measurement(j, data if isinstance(data, bytes)
+                                                 else serialize_message(data), sent_ns)
+        if self.status_listener is not None:
+            self.status_listener.drain(self.recording)
 
     def send(self, j: int) -> None:
         """Machine j's sample of this step, through the link filters: on a direct route the
@@ -502,15 +514,23 @@ class SimulatorNode(Node):
             self.spin_until(min(deadline, now + every), answered)
             if not answered() and time.monotonic() < deadline:
                 self.resend_unanswered(awaited_only=True)
-        if self.mode == "realtime":  # paced: the next sample is due at the period's end; a
-            # step that overran still takes what came in (late answers, held messages now due)
+        if self.mode == "realtime" and not self.board.all_answered:  # a lost controller may
+            # still answer until the period's end; a step that overran still takes what came
+            # in (late answers, held messages now due)
             self.spin_until(max(period_end, time.monotonic() + TAKE_PASS_S))
+
+    def wait_for_tick(self) -> None:
+        """Realtime: until this step's sample is due (wall_start + k periods), taking what
+        comes meanwhile for the step before (as its answers are all in, only late copies and
+        held messages). The step before closed and the plant advanced as soon as its answers
+        were in, in its period's slack, so the sample goes out on its tick and the controllers
+        have the whole period to answer it; a step that starts late is counted."""
+        due = self.wall_start + self.pacing.period_s * self.sim.step_index
+        self.spin_until(max(due, time.monotonic() + TAKE_PASS_S))
+        self.pacing.started(max(0.0, time.monotonic() - due))
 
     def step_once(self) -> list[int]:
         """Sample k: publish, collect, log; returns the machines (0-based) that missed."""
-        if self.mode == "realtime":
-            due = self.wall_start + self.pacing.period_s * self.sim.step_index
-            self.pacing.started(max(0.0, time.monotonic() - due))
         self.publish_sample()
         self.collect_commands()
         missed, lost, rejoined = self.board.close_step()
@@ -526,8 +546,6 @@ class SimulatorNode(Node):
                 f"({wire_indices(missed[:10])})")
         self.publish_snapshot()
         self.publish_reports()
-        if self.status_listener is not None:
-            self.status_listener.drain(self.recording)
         return missed
 
     def run(self) -> int:
@@ -539,6 +557,8 @@ class SimulatorNode(Node):
         self.wall_start = time.monotonic()
         self.get_logger().info("running")
         while rclpy.ok():
+            if self.mode == "realtime":
+                self.wait_for_tick()
             t0 = time.perf_counter()
             self.open_step()
             missed = self.step_once()
