@@ -95,6 +95,9 @@ class ControllerNode(Node):
         settings = self._declare_settings()
         dt = self.declare_parameter("dt_control", 0.01).value
         self.status_every = max(1, int(self.declare_parameter("status_every", 10).value))
+        # each machine at its own phase: the 54 statuses of a run spread over the steps
+        # instead of coming in one step
+        self.status_phase = self.machine.position % self.status_every
         wire = self.declare_parameter("wire", "bytes").value
         if wire not in WIRES:
             raise ValueError(f"parameter wire must be one of {WIRES}, got {wire!r}")
@@ -277,10 +280,11 @@ class ControllerNode(Node):
         return False
 
     def _maybe_status(self, m: LocalMeasurement) -> None:
-        """Every status_every-th step and at once when the estimator's state changes, once
-        per step (a re-sent sample does not repeat it)."""
+        """Every status_every-th step (at the machine's phase) and at once when the
+        estimator's state changes, once per step (a re-sent sample does not repeat it)."""
         estimator_state = self.controller.estimator_state
-        due = m.step % self.status_every == 0 or estimator_state != self.estimator_state
+        due = ((m.step - self.status_phase) % self.status_every == 0
+               or estimator_state != self.estimator_state)
         self.estimator_state = estimator_state
         if due and m.step != self.last_status_step:
             self.last_status_step = m.step

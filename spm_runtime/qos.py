@@ -25,6 +25,7 @@ MEASUREMENT_QOS = profile(interface.MEASUREMENT_QOS)
 COMMAND_QOS = profile(interface.COMMAND_QOS)
 SNAPSHOT_QOS = profile(interface.SNAPSHOT_QOS)
 STATUS_QOS = profile(interface.STATUS_QOS)
+STATUS_RECORDING_QOS = profile(interface.STATUS_RECORDING_QOS)
 EVENTS_QOS = profile(interface.EVENTS_QOS)
 CLOCK_QOS = profile(interface.CLOCK_QOS)
 

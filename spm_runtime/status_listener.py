@@ -12,16 +12,20 @@ from rclpy.node import Node
 from spm_msgs.msg import ControllerStatus
 
 from spm_runtime.lockstep import RunRecording
-from spm_runtime.qos import STATUS_QOS
+from spm_runtime.qos import STATUS_RECORDING_QOS
 from spm_runtime.spin import TakeLoop
 from spm_sim.interface import MachineId
+
+GATHER_S = 0.05  # the listener's pause after each pass: statuses gather, one wake-up for many
 
 
 class StatusListener:
     """The controllers' status topics for the in-process recording, taken on a thread of its
-    own (its own wait set): they come every 10th step, 54 at once, and would otherwise
-    lengthen every wait of the lockstep loop. The bytes wait in a queue that the loop writes
-    to the file at the end of each step."""
+    own (its own wait set): 54 of them every 10 steps (each machine at its own phase) would
+    otherwise lengthen every wait of the lockstep loop. After each pass the thread pauses
+    (GATHER_S) so that one wake-up, and one turn at the GIL, takes the statuses that came
+    meanwhile instead of one each. The bytes wait in a queue that the loop writes to the file
+    once per step."""
 
     def __init__(self, node: Node, machines: list[MachineId]) -> None:
         self.queue: deque[tuple[str, bytes, int]] = deque()
@@ -29,7 +33,7 @@ class StatusListener:
         for machine in machines:
             topic = machine.controller_status_topic
             sub = node.create_subscription(ControllerStatus, topic, self.receiver(topic),
-                                           STATUS_QOS, raw=True)
+                                           STATUS_RECORDING_QOS, raw=True)
             self.loop.add(sub, sub.callback)
         self.stopping = False
         self.thread = threading.Thread(target=self._run, name="status_listener", daemon=True)
@@ -43,6 +47,7 @@ class StatusListener:
     def _run(self) -> None:
         while not self.stopping and rclpy.ok():
             self.loop.spin_once(timeout_sec=0.1)
+            time.sleep(GATHER_S)
 
     def drain(self, recording: RunRecording) -> None:
         while self.queue:

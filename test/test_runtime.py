@@ -103,6 +103,20 @@ def test_the_recording_is_a_ros2_mcap_an_independent_reader_opens(completed_run)
     assert statuses[-1].state == interface.STATE_DONE and statuses[-1].intrusions == 0
 
 
+def test_each_controller_reports_at_its_own_phase(completed_run):
+    """A status every 10th step, machine j's at the steps k with k = j - 1 (mod 10): the 54
+    statuses of a run spread over the steps instead of coming in one. The simulator takes
+    them best effort (spm_sim.interface.STATUS_RECORDING_QOS): one lost on the wire would be
+    missing from the file, so at most one missing per machine is allowed (none in any run so
+    far)."""
+    steps = round(T_END / 0.01)
+    for j in (1, 2, 10, 11, N_MACHINES):
+        expected = list(range((j - 1) % 10, steps + 1, 10))
+        recorded = [s.last_step for s in read_topic(completed_run["mcap"],
+                                                    MachineId(j).controller_status_topic)]
+        assert set(recorded) <= set(expected) and len(recorded) >= len(expected) - 1, j
+
+
 def test_ros_in_the_loop_gives_the_in_process_numbers(completed_run):
     snapshots = read_topic(completed_run["mcap"], interface.SNAPSHOT)
     scenario = load_scenario(SCENARIO)
