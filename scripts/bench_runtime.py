@@ -17,7 +17,10 @@ configuration the medians of:
 ``--previous DIR`` adds the previous design side by side: DIR is a source tree of an earlier
 version (``git archive <commit> | tar -x -C DIR``), run with this venv (PYTHONPATH=DIR).
 ``--realtime`` adds the realtime checks: 54 processes, and the composed process, paced to the
-wall clock over 10 s of S2, with missed deadlines, overruns and the real-time factor.
+wall clock over 10 s of S2, with missed deadlines, overruns and the real-time factor. The
+``realtime-*`` configurations are the same runs interleaved with the others, the previous
+design's among them (``--realtime-t-end`` s each; the missed deadlines in the table's column).
+The CPU by thread is printed for all processes, the simulator's and the controllers'.
 
     .venv/bin/python scripts/bench_runtime.py [--t-end 5] [--repeat 3] [--configs ...]
         [--previous DIR] [--realtime]
@@ -64,6 +67,11 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {
     "no-control-law": (["--no-record", "--controller", "none"], False),
     "previous-composed": (["--no-record", "--composed"], True),
     "previous-composed+rec": (["--composed"], True),
+    # paced to the wall clock, interleaved with the rest (--realtime-t-end s each)
+    "realtime-new": (["--no-record", "--mode", "realtime"], False),
+    "realtime-new+rec": (["--mode", "realtime"], False),
+    "realtime-previous": (["--no-record", "--mode", "realtime"], True),
+    "realtime-previous+rec": (["--mode", "realtime"], True),
     "composed": (["--no-record", "--composed"], False),
     "composed+rec": (["--composed"], False),
     "composed-dds": (["--no-record", "--composed", "--composed-transport", "dds"], False),
@@ -241,10 +249,12 @@ def run_config(config: str, args: argparse.Namespace, workdir: Path, rep: int,
         result.cpu_us_per_step[cls] = 1e6 * total / steps
     result.cpu_us_per_step["total"] = sum(v for k, v in result.cpu_us_per_step.items())
     for pid, threads in after.threads.items():
+        process = after.processes.get(pid, ("other", 0.0))[0]
         for cls, cpu in threads.items():
             start = before.threads.get(pid, {}).get(cls, cpu)
-            result.threads_us_per_step[cls] = (result.threads_us_per_step.get(cls, 0.0)
-                                               + 1e6 * (cpu - start) / steps)
+            for key in (cls, f"{process}/{cls}"):  # all processes; by process class
+                result.threads_us_per_step[key] = (result.threads_us_per_step.get(key, 0.0)
+                                                   + 1e6 * (cpu - start) / steps)
     return result
 
 
@@ -313,13 +323,15 @@ def report(results: dict[str, list[RunResult]], args: argparse.Namespace) -> str
     lines += recording_costs(results)
     lines += ratio_spreads(results)
     classes = ("Python main", "DDS receive", "DDS send", "DDS events", "other threads")
-    lines += ["", "the same CPU by thread, all processes (µs per step; threads that ended "
-              "inside the window are not listed)",
-              f"{'configuration':<22} " + " ".join(f"{c:>13}" for c in classes)]
-    for config, runs in results.items():
-        lines.append(f"{config:<22} " + " ".join(
-            f"{median([r.threads_us_per_step.get(c, 0.0) for r in runs]):>13.0f}"
-            for c in classes))
+    for title, prefix in (("all processes", ""), ("the simulator process", "simulator/"),
+                          ("the controller processes", "controller/")):
+        lines += ["", f"the same CPU by thread, {title} (µs per step; threads that ended "
+                  "inside the window are not listed)",
+                  f"{'configuration':<22} " + " ".join(f"{c:>13}" for c in classes)]
+        for config, runs in results.items():
+            lines.append(f"{config:<22} " + " ".join(
+                f"{median([r.threads_us_per_step.get(prefix + c, 0.0) for r in runs]):>13.0f}"
+                for c in classes))
     return "\n".join(lines)
 
 
