@@ -188,8 +188,9 @@ STATUS_QOS = QosSpec(10, latched=True)
 # The simulator's own recording takes the controllers' status best effort (a subscription may
 # ask for less than the publisher offers: ROS 2 docs, "About Quality of Service settings", QoS
 # compatibilities): no HEARTBEAT/ACKNACK exchange between the 54 status writers and the
-# simulator; a status lost on the wire is missing from the file (docs/design.md). The writers stay reliable and latched for every other reader (the recorder
-# process, `ros2 topic echo`, Foxglove).
+# simulator; a status lost on the wire is missing from the file (docs/design.md). The writers
+# stay reliable and latched for every other reader (the recorder process, `ros2 topic echo`,
+# Foxglove).
 STATUS_RECORDING_QOS = QosSpec(10, reliable=False)
 EVENTS_QOS = QosSpec(100, latched=True)
 CLOCK_QOS = QosSpec(1, reliable=False)
