@@ -40,6 +40,7 @@ from spm_runtime.qos import (
 )
 from spm_runtime.routes import Route
 from spm_runtime.spin import (
+    SLICE_S,
     CallbackLoop,
     TakeLoop,
     install_sigterm_as_shutdown,
@@ -328,9 +329,6 @@ def lean_requested(args: list[str] | None) -> bool:
     while it runs (nor reads its log over DDS: each process logs to its own file).
     """
     return LEAN_FLAG in remove_ros_args(sys.argv if args is None else args)
-
-
-SLICE_S = 0.1  # the loop looks at rclpy.ok() (Ctrl-C, SIGTERM) at least this often
 
 
 def callback_loop_requested(args: list[str] | None) -> bool:

@@ -360,12 +360,17 @@ def lockstep_params(plan: RunPlan) -> list[str]:
     return ros_param("wire", plan.wire) + ros_param("lockstep_reliable", plan.lockstep_reliable)
 
 
+def endpoints_flag(plan: RunPlan) -> str:
+    """Lean controller nodes (no /rosout or parameter endpoints), or the executor without
+    parameter services (the previous design)."""
+    return LEAN_FLAG if plan.lean_controllers else NO_PARAMETER_SERVICES_FLAG
+
+
 def controller_flags(plan: RunPlan) -> list[str]:
-    """Lean controllers (no /rosout or parameter endpoints; a wait-set loop, or the
-    middleware's callbacks), or the executor without parameter services (the previous
-    design)."""
-    return {"callback": [LEAN_FLAG, CALLBACK_LOOP_FLAG], "waitset": [LEAN_FLAG],
-            "executor": [NO_PARAMETER_SERVICES_FLAG]}[plan.controller_loop]
+    """A launched controller's: its endpoints, and lean ones answering from the middleware's
+    callbacks unless a wait-set loop was asked for."""
+    callbacks = [CALLBACK_LOOP_FLAG] if plan.controller_loop == "callback" else []
+    return [endpoints_flag(plan), *callbacks]
 
 
 def controller_args(plan: RunPlan, machine: MachineId) -> list[str]:
@@ -392,8 +397,7 @@ def composed_args(plan: RunPlan) -> list[str]:
     if len(kinds) != 1:
         raise ValueError("composed mode needs one controller kind for all machines")
     # the simulator's loop serves the composed process's controller nodes
-    flag = LEAN_FLAG if plan.lean_controllers else NO_PARAMETER_SERVICES_FLAG
-    args = [flag, "--ros-args", "--params-file", str(plan.params_file)]
+    args = [endpoints_flag(plan), "--ros-args", "--params-file", str(plan.params_file)]
     machines = ",".join(str(int(m)) for m in MachineId.all(len(plan.kinds)))
     args += ["-p", f"machines:=[{machines}]"]
     args += ros_param("kind", kinds[0]) + ros_param("n_machines", len(plan.kinds))

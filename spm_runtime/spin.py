@@ -36,7 +36,7 @@ from rclpy.subscription import Subscription
 
 LOOPS = ("waitset", "executor")
 
-SLICE_S = 0.1
+SLICE_S = 0.1  # a loop looks at rclpy.ok() (Ctrl-C, SIGTERM) at least this often
 
 
 def make_executor() -> Executor:
