@@ -14,7 +14,7 @@ The wrappers cost a Python frame and two clock readings per call (the "timer" ro
 step): the run is a little slower than without them. bench_runtime.py gives the unwrapped
 run's CPU per process and steps/s.
 
-    .venv/bin/python scripts/phase_account.py [--t-end 20] [-- spm_aec run options]
+    .venv/bin/python scripts/phase_account.py [--t-end 20] [--record] [-- spm_aec run options]
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import re
 import statistics
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 from spm_runtime.dds import free_domain_id
@@ -64,9 +65,18 @@ def print_table(rows: dict[str, list[tuple[float, float]]]) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--t-end", type=float, default=20.0, help="simulated seconds")
+    parser.add_argument("--record", action="store_true",
+                        help="the simulator records the run (to a temporary file): its "
+                             "recording's calls are phases too")
     parser.add_argument("run_args", nargs="*", help="after --: more spm_aec run options")
     args = parser.parse_args()
-    run = [str(REPO / ".venv" / "bin" / "spm_aec"), "run", "--no-record", "--t-end",
+    with tempfile.TemporaryDirectory() as tmp:
+        recording = ["--output", str(Path(tmp) / "run.mcap")] if args.record else ["--no-record"]
+        return account(args, recording)
+
+
+def account(args: argparse.Namespace, recording: list[str]) -> int:
+    run = [str(REPO / ".venv" / "bin" / "spm_aec"), "run", *recording, "--t-end",
            str(args.t_end), "--domain-id", str(free_domain_id()), *args.run_args]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(HOOK), *filter(None, [os.environ.get("PYTHONPATH")])]))

@@ -14,7 +14,7 @@ import numpy as np
 
 from aec_node.settings import settings_for_node
 from spm_runtime.auth import CommandSigner, RunKeys
-from spm_runtime.mcap_format import McapRunWriter
+from spm_runtime.mcap_format import McapRunWriter, RunChannel
 from spm_sim import interface
 from spm_sim.interface import MachineId
 from spm_sim.sensors import undelivered_input
@@ -23,6 +23,10 @@ from spm_sim.sensors import undelivered_input
 # lockstep's own re-sends arrive within a step or two of the original (deadline 2 s), and a
 # genuine duplicate is recognised by its tag anyway (docs/security.md).
 REPLAY_WINDOW_STEPS = 16
+
+# The recording's batch (RunRecording): a lockstep step records about 115 messages (54
+# measurements, 54 commands, the snapshot, /grid/status, /clock, the statuses that came).
+FLUSH_MESSAGES = 1024
 
 
 class Verdict(Enum):
@@ -266,7 +270,15 @@ class Pacing:
 
 
 class RunRecording:
-    """The simulator's own MCAP recording of the run: bytes as sent and as received."""
+    """The simulator's own MCAP recording of the run: bytes as sent and as received.
+
+    Messages are held and written to the file in batches (flush_if_full, once per step, and
+    close): a write costs several times more as one of a step's many calls between a run's
+    other work, whose code and data have left the caches by then, than in a loop of writes
+    (docs/design.md, "The recording in batches"). They are held in three lists (channel,
+    bytes, log time) so that holding them allocates nothing the garbage collector tracks.
+    A killed simulator loses the held messages with the chunk being filled; a closed one
+    writes them."""
 
     def __init__(self, path: Path, metadata: dict[str, str], n_machines: int) -> None:
         self.writer = McapRunWriter(path, metadata)
@@ -275,17 +287,35 @@ class RunRecording:
         machines = interface.MachineId.all(n_machines)  # the hot path's channels, by position
         self._measurement = [self.channels[m.measurement_topic] for m in machines]
         self._command = [self.channels[m.command_topic] for m in machines]
+        self._held_channels: list[RunChannel] = []
+        self._held_data: list[bytes] = []
+        self._held_times: list[int] = []
+
+    def _hold(self, channel: RunChannel, data: bytes, log_time_ns: int) -> None:
+        self._held_channels.append(channel)
+        self._held_data.append(data)
+        self._held_times.append(log_time_ns)
 
     def write(self, topic: str, data: bytes, log_time_ns: int | None = None) -> None:
         """Record a message (log time: now, or when it was taken)."""
-        self.writer.write(self.channels[topic], data,
-                          time.time_ns() if log_time_ns is None else log_time_ns)
+        self._hold(self.channels[topic], data,
+                   time.time_ns() if log_time_ns is None else log_time_ns)
 
     def write_measurement(self, j: int, data: bytes, log_time_ns: int) -> None:
-        self.writer.write(self._measurement[j], data, log_time_ns)
+        self._hold(self._measurement[j], data, log_time_ns)
 
     def write_command(self, j: int, data: bytes) -> None:
-        self.writer.write(self._command[j], data, time.time_ns())
+        self._hold(self._command[j], data, time.time_ns())
+
+    def flush_if_full(self) -> None:
+        """Write the held messages once there are FLUSH_MESSAGES (about 9 steps of them)."""
+        if len(self._held_data) >= FLUSH_MESSAGES:
+            self.flush()
+
+    def flush(self) -> None:
+        self.writer.write_all(self._held_channels, self._held_data, self._held_times)
+        self._held_channels, self._held_data, self._held_times = [], [], []
 
     def close(self) -> None:
+        self.flush()
         self.writer.close()

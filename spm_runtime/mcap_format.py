@@ -43,7 +43,8 @@ METADATA_NAME = "spm_aec"  # the run's metadata record
 METADATA_KEYS = ("scenario_name", "scenario_yaml", "controller_kind", "parameters_yaml",
                  "software_version")
 OPTIONAL_METADATA_KEYS = ("run_overrides",)  # recordings made before it existed lack it
-CHUNK_BYTES = 1 << 20  # a writer killed mid-run loses at most the chunk being filled
+CHUNK_BYTES = 1 << 20  # a writer killed mid-run loses at most the chunk being filled (the
+# simulator's recording also what it holds for its next batch: spm_runtime.lockstep)
 
 DELIMITER = "=" * 80
 PRIMITIVE_TYPES = frozenset(
@@ -261,6 +262,13 @@ class McapRunWriter:
         # call, 0.6 µs); publish time = log time, sequence numbers per channel
         channel.base.log(data, log_time_ns)
         self.messages += 1
+
+    def write_all(self, channels: Sequence[RunChannel], data: Sequence[bytes],
+                  log_times_ns: Sequence[int]) -> None:
+        """write() of each (channel, data, log time) of the three sequences, in order."""
+        for channel, message, log_time_ns in zip(channels, data, log_times_ns, strict=True):
+            channel.base.log(message, log_time_ns)
+        self.messages += len(data)
 
     def attach(self, name: str, data: bytes, media_type: str = "text/csv") -> None:
         """A file kept with the recording (an MCAP attachment; readers of messages skip it)."""

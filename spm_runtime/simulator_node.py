@@ -346,6 +346,8 @@ class SimulatorNode(Node):
                                                  else serialize_message(data), sent_ns)
         if self.status_listener is not None:
             self.status_listener.drain(self.recording)
+        if self.mode != "realtime":  # realtime: in the wait for the tick (wait_for_tick)
+            self.recording.flush_if_full()  # while the controllers compute
 
     def send(self, j: int) -> None:
         """Machine j's sample of this step, through the link filters: on a direct route the
@@ -392,16 +394,20 @@ class SimulatorNode(Node):
         pub.publish(data)
 
     def publish_snapshot(self) -> None:
-        """The step's snapshot, unless nobody would get it: no recording, no recorder process
-        awaited and no subscriber at the last look (spm_runtime.routes.RECHECK_S). The topic
-        is volatile, so a reader that matches later cannot tell; an unread snapshot cost
-        ~250 µs of the simulator's CPU per step in a run with 54 controller processes, between
-        the last command and the DAE advance (scripts/phase_account.py)."""
-        if (self.recording is None and not self.wait_for_recorder
-                and self.snapshot_look.subscribers() == 0):
+        """The step's snapshot, to the recording, and published unless nobody would get it:
+        no recorder process awaited and no subscriber at the last look
+        (spm_runtime.routes.RECHECK_S). The topic is volatile, so a reader that matches later
+        cannot tell; an unread snapshot cost ~250 µs of the simulator's CPU per step in a run
+        with 54 controller processes, between the last command and the DAE advance
+        (scripts/phase_account.py)."""
+        read = self.wait_for_recorder or self.snapshot_look.subscribers() > 0
+        if self.recording is None and not read:
             return
-        self.publish_recorded(self.snapshot_pub, interface.SNAPSHOT, snapshot_bytes(
-            self.sim.snapshot(), self.board.u_applied, self.sim.machine_buses))
+        data = snapshot_bytes(self.sim.snapshot(), self.board.u_applied, self.sim.machine_buses)
+        if self.recording is not None:
+            self.recording.write(interface.SNAPSHOT, data)
+        if read:  # recorded and unread: 6 kB through the middleware for nobody
+            self.snapshot_pub.publish(data)
 
     def publish_reports(self) -> None:
         """Refused commands and clamped inputs since the last call, as /grid/events."""
@@ -525,6 +531,8 @@ class SimulatorNode(Node):
         held messages). The step before closed and the plant advanced as soon as its answers
         were in, in its period's slack, so the sample goes out on its tick and the controllers
         have the whole period to answer it; a step that starts late is counted."""
+        if self.recording is not None:  # in the period's slack, not the controllers' time
+            self.recording.flush_if_full()
         due = self.wall_start + self.pacing.period_s * self.sim.step_index
         self.spin_until(max(due, time.monotonic() + TAKE_PASS_S))
         self.pacing.started(max(0.0, time.monotonic() - due))

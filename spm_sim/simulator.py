@@ -167,6 +167,8 @@ class Simulator:
         self._h = sc.h
         self._sub = sc.substeps
         self._u = np.zeros(m)
+        self._present_outputs: dict[str, np.ndarray] | None = None  # _outputs()
+        self._active_event: str | None = None  # active_event()
         self.diverged: SimulationDiverged | None = None  # set once; the state stays the last good
         self.initial_mismatch = float(np.max(np.abs(np.concatenate(
             [self.f, self.model.residual(x, y)[1]]))))
@@ -188,7 +190,11 @@ class Simulator:
         return nominal_params(self.dyn, j, self.scenario.machine_model)
 
     def _outputs(self) -> dict[str, np.ndarray]:
-        return self.model.outputs(self.x, self.y)
+        """The plant's outputs at the present state, computed once per state (a step's
+        measurements and its snapshot read the same; advance() makes a new state)."""
+        if self._present_outputs is None:
+            self._present_outputs = self.model.outputs(self.x, self.y)
+        return self._present_outputs
 
     def _outputs_at(self, x: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
         return self.model.outputs(x, y)
@@ -222,6 +228,11 @@ class Simulator:
 
     def active_event(self) -> str:
         """Disturbances in force now (fault shunts, lines out), '' if none."""
+        if self._active_event is None:  # the network changes only when an event is applied
+            self._active_event = self._disturbances()
+        return self._active_event
+
+    def _disturbances(self) -> str:
         parts = [f"bus_fault@{self.bus_numbers[b]}" for b in self.net.faulted_buses()]
         out = np.flatnonzero((self.net.branch_status == 0) & (self.case.branch["BR_STATUS"] != 0))
         f = self.case.branch["F_BUS"].astype(int)
@@ -242,6 +253,7 @@ class Simulator:
             raise ValueError(f"u must be {self.m} finite values, got shape {u.shape}")
         self._u = u.copy()
         self.model.u = self._u
+        self._present_outputs = None
         x, y = self.x, self.y
         f = self.model.residual(x, y)[0]  # u may have changed: new f at the held input
         k = self.step_index
@@ -267,6 +279,7 @@ class Simulator:
             self.diverged = exc
             raise
         self.x, self.y, self.f = x, y, f
+        self._present_outputs = None
         self.step_index = k + 1
         self.t = (k + 1) * dt
 
@@ -304,6 +317,7 @@ class Simulator:
         self.solver.invalidate()
         y = self.solver.solve_algebraic(x, y)
         self.applied_events.append((ev.t, ev))
+        self._active_event = None
         log.info("applied %s", ev.describe())
         return x, y, self.model.residual(x, y)[0]
 

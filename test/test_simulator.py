@@ -249,6 +249,22 @@ def test_fault_voltage_and_clearing_on_case118():
     assert sim.active_event() == ""
 
 
+def test_the_outputs_and_disturbances_read_are_those_of_the_present_state():
+    """measurements() and snapshot() share one computation of the outputs per state, and
+    active_event() one per network: each is recomputed after the state or network changed
+    (a self-consistency test against the model's own outputs)."""
+    sim = Simulator(case118(exciter_input="none", t_end=0.5))
+    seen = {}
+    while not sim.done:
+        first, snap = sim.measurements(), sim.snapshot()
+        fresh = sim.model.outputs(sim.x, sim.y)
+        assert np.array_equal(first.p_e, fresh["pe"]) and np.array_equal(snap.p_e, fresh["pe"])
+        assert np.array_equal(snap.e_fd, fresh["efd"]) and np.array_equal(first.v_t, fresh["vt"])
+        seen[round(sim.t, 2)] = sim.active_event()
+        sim.advance(np.full(sim.m, 0.01))
+    assert seen[0.19] == "" and seen[0.2] == seen[0.44] == "bus_fault@1" and seen[0.45] == ""
+
+
 def test_trapezoid_error_shrinks_fourfold_when_h_halves():
     def om(h):
         r = run(case118(exciter_input="none", h=h, dt_control=0.01, t_end=1.0))

@@ -62,6 +62,12 @@ def _simulator() -> None:
         (SimulatorNode, "publish_status", "simulator: status"),
         (SimulatorNode, "publish_new_events", "simulator: events"),
         (Simulator, "advance", "simulator: DAE advance")])
+    from spm_runtime.lockstep import RunRecording
+
+    # the recording (phase_account.py --record): its writes, and its batches where it has them
+    _timed_all([(RunRecording, name, f"simulator: recording, {name}") for name in
+                ("write_measurement", "write_command", "write", "flush")
+                if hasattr(RunRecording, name)], counts_steps=False)
 
 
 def _controller() -> None:
@@ -83,10 +89,11 @@ def _controller() -> None:
         (ControllerNode, "publish_status", "controller: status")])
 
 
-def _timed_all(table: list[tuple[type, str, str]]) -> None:
-    """Wrap each (class, method, phase); the first one's calls count the steps."""
+def _timed_all(table: list[tuple[type, str, str]], counts_steps: bool = True) -> None:
+    """Wrap each (class, method, phase); the first one's calls count the steps, if
+    counts_steps."""
     for k, (owner, name, phase) in enumerate(table):
-        _timed(owner, name, phase, counts_steps=k == 0)
+        _timed(owner, name, phase, counts_steps=counts_steps and k == 0)
 
 
 PATCHES = {"spm_runtime.simulator_node": _simulator, "spm_runtime.controller_node": _controller}
