@@ -167,7 +167,8 @@ class Simulator:
         self._h = sc.h
         self._sub = sc.substeps
         self._u = np.zeros(m)
-        self._present_outputs: dict[str, np.ndarray] | None = None  # _outputs()
+        self._present_outputs: dict[str, np.ndarray] | None = None  # _outputs(), and of
+        self._present_state: tuple[np.ndarray, ...] = ()  # which x, y and u
         self._active_event: str | None = None  # active_event()
         self.diverged: SimulationDiverged | None = None  # set once; the state stays the last good
         self.initial_mismatch = float(np.max(np.abs(np.concatenate(
@@ -190,10 +191,15 @@ class Simulator:
         return nominal_params(self.dyn, j, self.scenario.machine_model)
 
     def _outputs(self) -> dict[str, np.ndarray]:
-        """The plant's outputs at the present state, computed once per state (a step's
-        measurements and its snapshot read the same; advance() makes a new state)."""
-        if self._present_outputs is None:
+        """The plant's outputs at the present state, computed once per state: a step's
+        measurements and its snapshot read the same. A state is its x and y arrays (and the
+        held input): advance() makes new ones, and so does whoever sets x or y (the
+        small-signal tests do); a state is never changed in place."""
+        key = (self.x, self.y, self.model.u)
+        if self._present_outputs is None or any(
+                a is not b for a, b in zip(key, self._present_state, strict=True)):
             self._present_outputs = self.model.outputs(self.x, self.y)
+            self._present_state = key
         return self._present_outputs
 
     def _outputs_at(self, x: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
