@@ -167,8 +167,9 @@ class Simulator:
         self._h = sc.h
         self._sub = sc.substeps
         self._u = np.zeros(m)
-        self._present_outputs: dict[str, np.ndarray] | None = None  # _outputs(), and of
-        self._present_state: tuple[np.ndarray, ...] = ()  # which x, y and u
+        # _outputs() of the state (x, y, the held input) in _present_state
+        self._present_outputs: dict[str, np.ndarray] | None = None
+        self._present_state: tuple[np.ndarray, ...] = ()
         self._active_event: str | None = None  # active_event()
         self.diverged: SimulationDiverged | None = None  # set once; the state stays the last good
         self.initial_mismatch = float(np.max(np.abs(np.concatenate(
@@ -193,8 +194,8 @@ class Simulator:
     def _outputs(self) -> dict[str, np.ndarray]:
         """The plant's outputs at the present state, computed once per state: a step's
         measurements and its snapshot read the same. A state is its x and y arrays (and the
-        held input): advance() makes new ones, and so does whoever sets x or y (the
-        small-signal tests do); a state is never changed in place."""
+        held input): advance() makes new ones (its input is always a new array), and so does
+        whoever sets x or y (the small-signal tests do); a state is never changed in place."""
         key = (self.x, self.y, self.model.u)
         if self._present_outputs is None or any(
                 a is not b for a, b in zip(key, self._present_state, strict=True)):
@@ -259,7 +260,6 @@ class Simulator:
             raise ValueError(f"u must be {self.m} finite values, got shape {u.shape}")
         self._u = u.copy()
         self.model.u = self._u
-        self._present_outputs = None
         x, y = self.x, self.y
         f = self.model.residual(x, y)[0]  # u may have changed: new f at the held input
         k = self.step_index
@@ -285,7 +285,6 @@ class Simulator:
             self.diverged = exc
             raise
         self.x, self.y, self.f = x, y, f
-        self._present_outputs = None
         self.step_index = k + 1
         self.t = (k + 1) * dt
 
