@@ -23,7 +23,7 @@ import numpy as np
 
 from aec_node.base import LocalController, LocalMachineParams
 from aec_node.controllers import local_machine_params, make_controller
-from aec_node.settings import ControllerSettings, load_parameters_file
+from aec_node.settings import ControllerSettings, read_parameters_file, settings_for_node
 from spm_sim.dynamics import case_machine_data
 from spm_sim.interface import MachineId
 from spm_sim.measurement import MeasurementSet
@@ -36,14 +36,16 @@ Settings = (str | Path | dict[str, Any] | ControllerSettings | None
             | Callable[[MachineId], dict[str, Any] | ControllerSettings])
 
 
-def machine_settings(settings: Settings, machine: MachineId) -> Any:
-    """One machine's settings: its section of a ROS parameters file (given as a path), what
-    a callable gives for it, else the given settings for every machine."""
+def per_machine_settings(settings: Settings) -> Callable[[MachineId], Any]:
+    """machine -> its settings: its section of a ROS parameters file (given as a path; the
+    file is read once), what a callable gives for it, else the given settings for every
+    machine."""
     if isinstance(settings, str | Path):
-        return load_parameters_file(settings, node_name=machine.controller_node)
+        document = read_parameters_file(settings)
+        return lambda machine: settings_for_node(document, machine.controller_node)
     if callable(settings):
-        return settings(machine)
-    return settings
+        return settings
+    return lambda _machine: settings
 
 
 class ControllerBank:
@@ -72,12 +74,13 @@ class ControllerBank:
         nominal parameters (``params_of``, default local_machine_params); the scenario's
         sensors and missing-command policy."""
         params_of = params_of or (lambda machine: local_machine_params(scenario, machine))
+        settings_of = per_machine_settings(settings)
         controllers = []
         for machine in MachineId.all(len(kinds) if kinds else _machine_count(scenario)):
             kind = kinds[machine.position] if kinds else scenario.controller_kind(
                 machine.position)
             controllers.append(make_controller(kind, params_of(machine),
-                                               machine_settings(settings, machine),
+                                               settings_of(machine),
                                                scenario.dt_control))
         return cls(controllers, record, MeasurementModel.from_scenario(scenario),
                    str(scenario.runtime.get("missing_command", "hold")))

@@ -1,5 +1,5 @@
 """The `spm_aec` command: one entry point for users (run, analyze, evaluate, replay,
-eig, bag).
+eig, screen, bag).
 
 It sits on top of every layer and dispatches by module name, so that a subcommand imports
 only what it needs (``analyze`` loads no ROS library, ``run`` no plotting).
@@ -27,6 +27,8 @@ SUBCOMMANDS = {
     "replay": ("spm_runtime.replay",
                "replay a recorded run into live controllers, compare their commands"),
     "bag": ("spm_analysis.bag", "recorded files: recover a file cut short, info"),
+    "screen": ("spm_analysis.screen",
+               "contingency screening: every fault/outage x controller kind, CCTs, on Dask"),
     "eig": ("spm_analysis.eig_cli",
             "small-signal analysis: eigenvalues, damping, participation (plant, closed loop)"),
 }
