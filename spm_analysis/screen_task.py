@@ -173,6 +173,11 @@ def simulate(task: ScreenTask, t_clear: float | None, t_end: float) -> Trajector
     """The contingency with this clearing time, to t_end, in the offline closed loop."""
     sc = task.contingency.scenario(task.base, task.options.t_start, t_clear, t_end)
     sc = sc.with_controller_kinds([task.controller] * _n_machines(sc))
+    if task.controller == "none":
+        # kind none's law is u = 0 whatever it is given (aec_node.base.NoController): the
+        # run holds u = 0 itself, the same numbers without 54 objects that return 0 (a
+        # self-consistency test checks it)
+        return run(sc, None, task.controller)
     bank = ControllerBank.build(sc, task.settings_of())
     return run(sc, bank, task.controller)
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from spm_sim.paths import config_dir
+from spm_sim.paths import config_dir, read_yaml
 
 BUS_COLUMNS = ("BUS_I", "BUS_TYPE", "PD", "QD", "GS", "BS", "BUS_AREA", "VM", "VA",
                "BASE_KV", "ZONE", "VMAX", "VMIN")
@@ -136,7 +136,7 @@ def load_case(case: str | Path) -> Case:
     """Load a case directory (name under config/ or a path)."""
     d = resolve_case_dir(case)
     meta_path = d / "case.yaml"
-    meta = yaml.safe_load(meta_path.read_text()) if meta_path.is_file() else {}
+    meta = read_yaml(meta_path) if meta_path.is_file() else {}
     meta = meta or {}
     tables = {name: _read_table(d / name, cols) for name, cols in REQUIRED.items()}
     gen = tables["gen.csv"]

@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from spm_sim.case import Case, load_case, resolve_case_dir
-from spm_sim.paths import config_dir
+from spm_sim.paths import config_dir, read_yaml
 from spm_sim.units import machine_to_system_impedance, machine_to_system_inertia
 
 MACHINE_KEYS = ("xd", "xq", "xd_p", "xq_p", "Td0_p", "Tq0_p", "H", "D")
@@ -125,7 +125,7 @@ def load_dynamics(name: str | Path, case: Case) -> MachineData:
     """Read a dynamics file for `case` and convert it to the system base."""
     path = resolve_dynamics_path(name)
     try:
-        doc = yaml.safe_load(path.read_text()) or {}
+        doc = read_yaml(path) or {}
     except yaml.YAMLError as exc:
         raise DynamicsError(f"{path}: not valid YAML ({exc})") from exc
     types = doc.get("machine_types", {}) or {}
