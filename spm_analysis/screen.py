@@ -29,6 +29,8 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
+import yaml
+
 from aec_node.settings import read_parameters_file, settings_for_node
 from spm_analysis.screen_engine import EngineError, EngineReport, run_tasks
 from spm_analysis.screen_report import write_report
@@ -92,7 +94,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"bisection tolerance, s (default {DEFAULTS.cct_tol:g})")
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: the report from the results stored in OUT")
+    p.add_argument("--write-scenarios", action="store_true",
+                   help="also write each contingency's fixed-clearing run as a scenario file, "
+                        "OUT/scenarios/<id>.yaml, for `spm_aec run` (through ROS)")
     return p
+
+
+def scenario_file_name(contingency_id: str) -> str:
+    return contingency_id.replace(":", "_") + ".yaml"
+
+
+def write_scenarios(out: Path, tasks: Sequence[ScreenTask]) -> Path:
+    """Each contingency's fixed-clearing run as a scenario file (its base's controllers)."""
+    directory = out / "scenarios"
+    directory.mkdir(parents=True, exist_ok=True)
+    for task in {t.contingency.id: t for t in tasks}.values():
+        opt, c = task.options, task.contingency
+        sc = c.scenario(task.base, opt.t_start, opt.t_clear if c.is_fault else None,
+                        opt.t_end)
+        doc = {**sc.to_document(), "description": c.description or c.id}
+        text = (f"# Contingency {c.id} of a screen of {task.base.name}; through ROS: "
+                f"spm_aec run {directory / scenario_file_name(c.id)} --controller KIND\n")
+        (directory / scenario_file_name(c.id)).write_text(
+            text + yaml.safe_dump(doc, sort_keys=False))
+    return directory
 
 
 def options_from(args: argparse.Namespace) -> ScreenOptions:
@@ -143,6 +168,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     LOG.info("screen: %s × %s on %s: %d tasks (%d contingencies not screened)",
              contingencies.name, ",".join(kinds), args.scenario, len(tasks),
              len(contingencies.skipped))
+    if args.write_scenarios:
+        LOG.info("scenario files: %s", write_scenarios(args.out, tasks))
     engine = EngineReport(engine="none (report only)")
     if not args.report_only:
         try:

@@ -133,7 +133,7 @@ def _run_on_dask(todo: list[ScreenTask], take: Callable[[dict], None], report: E
     if scheduler is None:
         n = workers or default_workers()
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                silence_logs=logging.WARNING)
         report.engine = f"LocalCluster({n} workers)"
     try:

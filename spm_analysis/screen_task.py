@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -53,10 +54,13 @@ from spm_sim.simulator import run
 from spm_sim.trajectory import Trajectory
 
 V_RECOVERED = 0.9  # pu: a bus voltage back above it counts as recovered
-# The code whose numbers a result is: a change to any of these files changes every key.
+# The code whose numbers a result is: a change to any of these files changes the keys. Kind
+# none runs without controller objects (simulate), so its results do not depend on aec_node:
+# a change to the controllers leaves the IEEE exciters' results standing.
 _PACKAGE_ROOT = Path(__file__).resolve().parents[1]
-_RESULT_CODE = ("spm_sim", "aec_node", "spm_analysis/screen_task.py",
-                "spm_analysis/damping.py", "spm_analysis/run_measures.py")
+_PLANT_CODE = ("spm_sim", "spm_analysis/screen_task.py", "spm_analysis/damping.py",
+               "spm_analysis/run_measures.py")
+_CONTROLLER_CODE = ("aec_node",)
 
 
 @dataclass(frozen=True)
@@ -110,7 +114,8 @@ class ScreenTask:
     def key(self) -> str:
         """What the result depends on, hashed: the base scenario (its data files' content
         too), the contingency, the controller kind, its parameters (not for kind none,
-        which has none), the options, the software version and the code's digest."""
+        which has none), the options, the software version and the digest of the code the
+        result comes from (code_digest)."""
         identity = {
             "scenario": scenario_identity(self.base),
             "contingency": self.contingency.to_dict(),
@@ -118,7 +123,7 @@ class ScreenTask:
             "parameters": self.parameters if self.controller != "none" else None,
             "options": self.options.to_dict(),
             "software": software_version(),
-            "code": code_digest(),
+            "code": code_digest(self.controller),
         }
         return _digest(identity)
 
@@ -139,19 +144,15 @@ def _files_digest(paths: list[Path]) -> str:
     return h.hexdigest()[:32]
 
 
-_CODE_DIGEST: str | None = None
-
-
-def code_digest() -> str:
-    """Digest of the source files that compute a result (computed once per process)."""
-    global _CODE_DIGEST
-    if _CODE_DIGEST is None:
-        files = []
-        for name in _RESULT_CODE:
-            p = _PACKAGE_ROOT / name
-            files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
-        _CODE_DIGEST = _files_digest(files)
-    return _CODE_DIGEST
+@functools.cache
+def code_digest(controller: str = "aec") -> str:
+    """Digest of the source files that compute a result of this controller kind (once per
+    process)."""
+    files = []
+    for name in _PLANT_CODE + (_CONTROLLER_CODE if controller != "none" else ()):
+        p = _PACKAGE_ROOT / name
+        files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
+    return _files_digest(files)
 
 
 def scenario_identity(sc: Scenario) -> dict[str, Any]:
@@ -171,8 +172,7 @@ def scenario_identity(sc: Scenario) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- runs
 def simulate(task: ScreenTask, t_clear: float | None, t_end: float) -> Trajectory:
     """The contingency with this clearing time, to t_end, in the offline closed loop."""
-    sc = task.contingency.scenario(task.base, task.options.t_start, t_clear, t_end)
-    sc = sc.with_controller_kinds([task.controller] * _n_machines(sc))
+    sc = contingency_scenario(task, t_clear, t_end)
     if task.controller == "none":
         # kind none's law is u = 0 whatever it is given (aec_node.base.NoController): the
         # run holds u = 0 itself, the same numbers without 54 objects that return 0 (a
@@ -180,6 +180,13 @@ def simulate(task: ScreenTask, t_clear: float | None, t_end: float) -> Trajector
         return run(sc, None, task.controller)
     bank = ControllerBank.build(sc, task.settings_of())
     return run(sc, bank, task.controller)
+
+
+def contingency_scenario(task: ScreenTask, t_clear: float | None, t_end: float) -> Scenario:
+    """The scenario a run of the task simulates: the contingency on the base scenario, every
+    machine with the task's controller kind."""
+    sc = task.contingency.scenario(task.base, task.options.t_start, t_clear, t_end)
+    return sc.with_controller_kinds([task.controller] * _n_machines(sc))
 
 
 def _n_machines(sc: Scenario) -> int:

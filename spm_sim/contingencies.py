@@ -76,13 +76,14 @@ class Contingency:
         if self.clear:
             if t_clear is None or t_clear < 0:
                 raise ValueError(f"contingency {self.id}: a clearing time >= 0 is needed")
-            events += [{"t": t_start + t_clear, **e} for e in self.clear]
+            t = round(t_start + t_clear, 9)  # 0.2 + 0.1 as 0.3, not 0.30000000000000004
+            events += [{"t": t, **e} for e in self.clear]
         return events
 
     def scenario(self, base: Scenario, t_start: float, t_clear: float | None,
                  t_end: float) -> Scenario:
         """The base scenario with this disturbance as its only events, ending at t_end."""
-        return base.with_(name=f"{base.name}:{self.id}", t_end=t_end,
+        return base.with_(name=f"{base.name}_{self.id.replace(':', '_')}", t_end=t_end,
                           events=self.events(t_start, t_clear))
 
     def to_dict(self) -> dict:

@@ -101,9 +101,18 @@ class Scenario:
         """The same scenario ending at t_end (validated), without the events beyond it."""
         return self.with_(t_end=t_end, events=[e for e in self.events if e.t <= t_end])
 
+    def to_document(self) -> dict:
+        """The scenario as a file would hold it (validate_scenario reads it back as this
+        scenario), e.g. to write one of a screen's contingencies as a scenario file."""
+        doc = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "source"}
+        doc["controllers"] = {k if isinstance(k, str) else int(k): v
+                              for k, v in self.controllers.items()}
+        doc["events"] = [{"t": e.t, "kind": e.kind, **e.params} for e in self.events]
+        return doc
+
     def with_(self, **changes) -> Scenario:
         """A copy with some fields changed (re-validated)."""
-        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "source"}
+        d = self.to_document()
         d.update(changes)
         d["events"] = [{"t": e.t, "kind": e.kind, **e.params} if isinstance(e, Event) else e
                        for e in d["events"]]

@@ -13,6 +13,8 @@ import os
 import signal
 import subprocess
 
+import pytest
+
 SUBNET = "10.231.0"
 BRIDGE = "br0"
 
@@ -69,3 +71,20 @@ class NetnsHosts:
                 with contextlib.suppress(ProcessLookupError, ValueError):
                     os.kill(int(pid), signal.SIGKILL)
             ip("netns", "del", ns, check=False)
+
+
+def make_hosts(names: list[str]) -> NetnsHosts:
+    """The namespaces, or a skip (not root, not CI) / failure (CI) when they cannot be made."""
+    under_ci = os.environ.get("CI", "").lower() == "true"
+    if os.geteuid() != 0 and not under_ci:
+        pytest.skip("network namespaces need root (CI runs as root)")
+    net = NetnsHosts(names)
+    try:
+        net.create()
+    except (subprocess.CalledProcessError, FileNotFoundError) as exc:
+        net.remove()
+        detail = getattr(exc, "stderr", "") or str(exc)
+        if under_ci:
+            pytest.fail(f"could not create network namespaces: {detail}")
+        pytest.skip(f"could not create network namespaces: {detail}")
+    return net

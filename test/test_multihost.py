@@ -9,7 +9,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -18,7 +17,7 @@ import numpy as np
 import pytest
 import yaml
 from mcap.reader import make_reader
-from netns import NetnsHosts
+from netns import NetnsHosts, make_hosts
 
 from aec_node.closed_loop import run_closed_loop
 from spm_analysis.runs import read_run
@@ -35,23 +34,6 @@ SHARES = {"east": "1-27", "west": "28-54"}
 HERE = Path(__file__).resolve().parent
 RUN = [SCENARIO, "--controller", "aec", "--t-end", T_END]
 WEST_DELAY_S = 0.002
-
-
-def make_hosts(names: list[str]):
-    """The namespaces, or a skip (not root, not CI) / failure (CI) when they cannot be made."""
-    under_ci = os.environ.get("CI", "").lower() == "true"
-    if os.geteuid() != 0 and not under_ci:
-        pytest.skip("network namespaces need root (CI runs as root)")
-    net = NetnsHosts(names)
-    try:
-        net.create()
-    except (subprocess.CalledProcessError, FileNotFoundError) as exc:
-        net.remove()
-        detail = getattr(exc, "stderr", "") or str(exc)
-        if under_ci:
-            pytest.fail(f"could not create network namespaces: {detail}")
-        pytest.skip(f"could not create network namespaces: {detail}")
-    return net
 
 
 @pytest.fixture
