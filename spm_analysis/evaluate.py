@@ -92,14 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where the MCAP files go (default: runs/eval)")
     p.add_argument("--t-end", type=float, default=None,
                    help="override the scenarios' horizon, s (default: theirs, 10 s)")
-    p.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), metavar="SCENARIO",
+    p.add_argument("--scenarios", nargs="+", action="extend", default=None, metavar="SCENARIO",
                    help=f"scenario names or files (default: {' '.join(SCENARIOS)})")
-    p.add_argument("--readings", nargs="+", default=list(READINGS), choices=list(READINGS),
+    p.add_argument("--readings", nargs="+", action="extend", default=None, choices=list(READINGS),
                    help="a: controller = excitation system, b: u at the AVR summing "
                         "junction (default: both)")
-    p.add_argument("--kinds", nargs="+", default=list(KINDS), choices=KINDS,
+    p.add_argument("--kinds", nargs="+", action="extend", default=None, choices=KINDS,
                    help="controller kinds (default: aec rnc none)")
-    p.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=SETTINGS,
+    p.add_argument("--settings", nargs="+", action="extend", default=None, choices=SETTINGS,
                    help="the AEC's settings: recommended (the reading's parameters file), "
                         "paper (config/controllers_paper.yaml) (default: both)")
     p.add_argument("--reuse", action="store_true",
@@ -302,8 +302,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.t_end is not None and not (math.isfinite(args.t_end) and args.t_end > 0):
         LOG.error("--t-end must be > 0, got %s", args.t_end)
         return 2
-    records = plan_records(args.runs_dir, plan(args.scenarios, args.readings, args.kinds,
-                                                args.settings))
+    # a list option repeated accumulates (action="extend"); absent, it is every choice
+    chosen = [list(dict.fromkeys(given or every)) for given, every in (
+        (args.scenarios, SCENARIOS), (args.readings, READINGS), (args.kinds, KINDS),
+        (args.settings, SETTINGS))]
+    records = plan_records(args.runs_dir, plan(*chosen))
     started = datetime.now(UTC).strftime("%Y-%m-%d %H:%M")
     command = shlex.join(["spm_aec", "evaluate", *(argv if argv is not None else sys.argv[1:])])
     t0 = time.monotonic()

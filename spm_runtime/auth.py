@@ -274,8 +274,9 @@ def main(argv: list[str] | None = None) -> int:
                                                "each) from a run key file, into DIR (0700)")
     machines.add_argument("run_key", type=Path)
     machines.add_argument("directory", type=Path)
-    machines.add_argument("--machines", nargs="+", required=True, metavar="N|A-B",
-                          help="1-based machine indices or ranges a-b")
+    machines.add_argument("--machines", nargs="+", action="extend", required=True,
+                          metavar="N|A-B", help="1-based machine indices or ranges a-b "
+                                                "(repeated, they add up)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:

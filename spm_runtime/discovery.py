@@ -84,7 +84,7 @@ def serve() -> int:
     return 0
 
 
-def build_observe_parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="spm_aec observe",
         description="The environment to watch a run launched on this host (any ROS 2 tool: "
@@ -98,7 +98,7 @@ def build_observe_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """``spm_aec observe``."""
-    args = build_observe_parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         env = observer_environment(args.domain_id)
     except ValueError as exc:

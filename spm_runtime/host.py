@@ -28,12 +28,12 @@ from spm_runtime.launcher import (
     Progress,
     RunPlan,
     StatusWatcher,
-    build_parser,
     machines_here,
     make_plan,
     run_environment,
     start_controllers,
 )
+from spm_runtime.launcher import build_parser as build_run_parser
 from spm_runtime.processes import ProcessSet
 from spm_runtime.shm import remove_stale_fastdds_segments
 from spm_runtime.spin import StopRequest
@@ -41,7 +41,7 @@ from spm_runtime.spin import StopRequest
 LOG = logging.getLogger("spm_aec.host")
 
 
-def build_host_parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="spm_aec host", description=__doc__, add_help=True,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--deployment", type=Path, required=True, metavar="FILE",
@@ -58,8 +58,8 @@ def build_host_parser() -> argparse.ArgumentParser:
 
 def host_plan(argv: list[str]) -> tuple[RunPlan, argparse.Namespace]:
     """This host's plan: the run's options checked as the launcher checks them."""
-    own, rest = build_host_parser().parse_known_args(argv)
-    args = build_parser().parse_args(rest)
+    own, rest = build_parser().parse_known_args(argv)
+    args = build_run_parser().parse_args(rest)
     args.deployment = own.deployment
     args.no_record, args.recorder = True, None  # the simulator's host records
     if args.log_dir is None:

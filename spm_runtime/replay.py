@@ -222,8 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="spm_aec replay", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", type=Path, help="recorded run (MCAP)")
-    p.add_argument("--machine", type=int, nargs="+", default=None, metavar="J",
-                   help="machine(s) to replay, 1-based (default: all)")
+    p.add_argument("--machine", type=int, nargs="+", action="extend", default=None,
+                   metavar="J", help="machine(s) to replay, 1-based; repeated, they add up "
+                                     "(default: all)")
     p.add_argument("--params", type=Path, default=None,
                    help="controllers' parameters file (default: the one recorded in the "
                         "run's metadata, else config/controllers.yaml)")
@@ -447,7 +448,7 @@ def load_run(path: Path, machines: Sequence[int] | None) -> Recording:
 def run_replay(args: argparse.Namespace) -> int:
     if args.machine is not None:
         try:
-            machines_given = [int(MachineId(j)) for j in args.machine]
+            machines_given = list(dict.fromkeys(int(MachineId(j)) for j in args.machine))
         except ValueError as exc:
             raise InputError(f"--machine: {exc}") from None
     else:
