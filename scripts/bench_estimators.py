@@ -13,9 +13,11 @@ the 54 updates of one 10 ms step.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -73,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--t-end", type=float, default=1.0)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--no-noise", action="store_true", help="the scenario's own sensors only")
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     streams, params, dt = record_streams(args.scenario, args.t_end, not args.no_noise)
@@ -82,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.repeat}")
     print(f"{'kind':10s} {'source µs/update':>17s} {'AEC step µs/update':>19s} "
           f"{'54 AEC updates ms/step':>23s}")
+    figures: dict[str, dict[str, float]] = {}
     for kind in KINDS:
         settings = settings_from_dict({"estimator": {"kind": kind}})
 
@@ -94,6 +98,9 @@ def main(argv: list[str] | None = None) -> int:
         t_source = time_per_update(source, streams, args.repeat)
         t_ctrl = time_per_update(controller, streams, args.repeat)
         print(f"{kind:10s} {t_source:17.1f} {t_ctrl:19.1f} {t_ctrl * m / 1e3:23.2f}")
+        figures[kind] = {"source_us": t_source, "aec_update_us": t_ctrl}
+    if args.json:
+        args.json.write_text(json.dumps(figures, indent=1))
     return 0
 
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import json
 import logging
 import sys
 import tempfile
@@ -123,8 +124,9 @@ def main() -> int:
     logging.basicConfig(level=logging.WARNING)
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
-    parser.add_argument("--h", type=float, nargs="+", default=[0.01, 0.005],
-                        help="integration step(s), s")
+    parser.add_argument("--h", type=float, nargs="+", action="extend", default=None,
+                        help="integration step(s), s; repeated, they add up "
+                             "(default: 0.01 0.005)")
     parser.add_argument("--t-end", type=float, default=20.0, help="simulated time, s")
     parser.add_argument("--skip-andes", action="store_true", help="product only")
     parser.add_argument("--repeat", type=int, default=1,
@@ -132,7 +134,10 @@ def main() -> int:
                              "(the others' medians are listed: the cores are shared)")
     parser.add_argument("--exciter-input", choices=("avr_summing", "direct_efd", "none"),
                         default=None, help="override the scenario's exciter_input")
+    parser.add_argument("--json", type=Path, default=None,
+                        help="also write the summary's figures to this file")
     args = parser.parse_args()
+    args.h = args.h or [0.01, 0.005]
 
     sys.path.insert(0, str(REPO))
     t0 = time.perf_counter()
@@ -224,6 +229,13 @@ def main() -> int:
             target = f"<= {TARGET_MS} ms median: {'met' if ok else 'NOT met'}"
         fail = " (product FAILED)" if prod["failure"] else ""
         print(f"{h * 1e3:>6g} {p_txt:>26} {a_txt:>26} {r_txt:>7}  {target}{fail}")
+    if args.json:
+        args.json.write_text(json.dumps([
+            {"h": h, "t_end": args.t_end, "failure": prod["failure"],
+             "product_ms": prod["stats"]["median_ms"], "product_cpu_ms": prod["cpu"]["median_ms"],
+             "andes_ms": andes["stats"]["median_ms"] if andes else None,
+             "andes_cpu_ms": andes["cpu"]["median_ms"] if andes else None}
+            for h, prod, andes in rows], indent=1))
     return 0
 
 

@@ -161,10 +161,13 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--andes", action="store_true", help="ANDES's EIG as the peer")
-    p.add_argument("--copies", type=int, nargs="*", default=[1, 2, 4, 8])
-    p.add_argument("--sparse-copies", type=int, nargs="*", default=[1, 4, 16])
+    p.add_argument("--copies", type=int, nargs="*", action="extend", default=None)
+    p.add_argument("--sparse-copies", type=int, nargs="*", action="extend", default=None)
     p.add_argument("--max-dense-states", type=int, default=3000)
     args = p.parse_args()
+    # repeated, they add up; absent, the defaults
+    args.copies = [1, 2, 4, 8] if args.copies is None else args.copies
+    args.sparse_copies = [1, 4, 16] if args.sparse_copies is None else args.sparse_copies
     print("Part 1: 118-bus case, median wall seconds of", args.repeat, "runs")
     keys = ("linearize plant", "linearize controllers", "closed-loop matrices",
             "eig continuous", "eig sampled", "total")

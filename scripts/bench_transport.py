@@ -26,6 +26,7 @@ The difference is the middleware's share of the runtime's CPU account (docs/desi
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import socket
 import subprocess
@@ -201,6 +202,7 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=1000)
     parser.add_argument("--transports", default="udp,rclpy,rclpy-callback",
                         help=f"comma-separated, of: udp, {', '.join(PEER_LOOPS)}")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     parser.add_argument("--peer", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--peer-loop", default="waitset", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -221,6 +223,7 @@ def main() -> int:
           f"~200-byte messages each way; CPU from /proc schedstat (every thread)")
     print(f"{'transport':<15} {'rounds/s':>9} {'driver µs/peer':>14} {'peer µs/answer':>15} "
           f"{'total ms/round':>15}")
+    figures = []
     for name in transports:
         if name == "udp":
             r = udp_round_trips(args.peers, args.rounds)
@@ -228,6 +231,9 @@ def main() -> int:
             r = rclpy_round_trips(args.peers, args.rounds, PEER_LOOPS[name])
         print(f"{name:<15} {r['rounds_per_s']:>9.0f} {r['driver_us_per_peer']:>14.1f} "
               f"{r['peer_us_per_answer']:>15.1f} {r['total_ms_per_round']:>15.2f}", flush=True)
+        figures.append({"transport": name, "peers": args.peers, **r})
+    if args.json:
+        args.json.write_text(json.dumps(figures, indent=1))
     return 0
 
 

@@ -64,12 +64,14 @@ def print_table(rows: list[dict]) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scenario", type=Path)
-    ap.add_argument("--kinds", nargs="+", default=["aec", "rnc", "none"])
+    ap.add_argument("--kinds", nargs="+", action="extend", default=None,
+                    help="controller kinds; repeated, they add up (default: aec rnc none)")
     ap.add_argument("--t-end", type=float, default=None, help="override the scenario horizon")
     ap.add_argument("--params", type=Path, default=config_dir() / "controllers.yaml",
                     help="ROS 2 parameters file with the controller settings")
     ap.add_argument("--csv", type=Path, default=None, help="write the summary rows here")
     args = ap.parse_args(argv)
+    args.kinds = list(dict.fromkeys(args.kinds or ["aec", "rnc", "none"]))
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("aec_node").setLevel(logging.ERROR)
     sc = load_scenario(args.scenario)

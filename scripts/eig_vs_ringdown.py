@@ -118,11 +118,13 @@ def main() -> int:
     logging.basicConfig(level=logging.WARNING)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("scenario", nargs="?", default="s2_fault_bus1")
-    p.add_argument("--kinds", nargs="+", default=["aec", "rnc", "none"])
+    p.add_argument("--kinds", nargs="+", action="extend", default=None,
+                   help="controller kinds; repeated, they add up (default: aec rnc none)")
     p.add_argument("--params", type=Path, default=config_dir() / "controllers.yaml")
     p.add_argument("--drift-seconds", type=float, default=60.0)
     p.add_argument("--exciter-input", default=None, help="replace the scenario's")
     args = p.parse_args()
+    args.kinds = list(dict.fromkeys(args.kinds or ["aec", "rnc", "none"]))
     sc = load_scenario(args.scenario)
     if args.exciter_input:
         sc = sc.with_(exciter_input=args.exciter_input)

@@ -266,9 +266,9 @@ def figures(runs: list[StudyRun], out: Path) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
-    ap.add_argument("--estimators", nargs="+", default=list(ESTIMATORS))
-    ap.add_argument("--conditions", nargs="+", default=list(CONDITIONS))
+    ap.add_argument("--scenarios", nargs="+", action="extend", default=None)
+    ap.add_argument("--estimators", nargs="+", action="extend", default=None)
+    ap.add_argument("--conditions", nargs="+", action="extend", default=None)
     ap.add_argument("--t-end", type=float, default=None, help="override the horizon, s")
     ap.add_argument("--no-averaged", action="store_true",
                     help=f"skip the {AVERAGED} runs (equilibrium averaged over 10 samples)")
@@ -276,6 +276,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ekf-q", type=float, default=None,
                     help="ekf.q_e_q = ekf.q_e_d for every EKF run (default: the settings')")
     args = ap.parse_args(argv)
+    # list options repeated add up; absent, every choice
+    args.scenarios = list(dict.fromkeys(args.scenarios or SCENARIOS))
+    args.estimators = list(dict.fromkeys(args.estimators or ESTIMATORS))
+    args.conditions = list(dict.fromkeys(args.conditions or CONDITIONS))
     global EKF_Q
     EKF_Q = args.ekf_q
     logging.basicConfig(level=logging.INFO, format="%(message)s")

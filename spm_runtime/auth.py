@@ -124,7 +124,7 @@ class Sha256Mac:
     """HMAC-SHA256 of one key (RFC 2104) with the key's inner and outer SHA-256 states made
     once: a tag continues copies of them. The same function as ``hmac.digest(key, message,
     "sha256")`` (test/test_auth.py), for about half its CPU on a command's 43 bytes: OpenSSL 3,
-    behind hmac.digest, looks the MAC algorithm up again on every call (scripts/bench_auth.py).
+    behind hmac.digest, looks the MAC algorithm up again on every call (docs/performance.md).
     A tag is computed twice per machine and step, by the controller and by the simulator."""
 
     __slots__ = ("_inner", "_outer")
