@@ -17,7 +17,7 @@ Printed per transport: rounds/s, the driver's CPU per message sent and received,
 CPU per answer (from /proc schedstat, the whole process: every thread), over the measured
 rounds only.
 The difference is the middleware's share of the runtime's CPU account (docs/design.md,
-"Performance").
+"Where the CPU of a step goes"; figures: docs/performance.md).
 
     .venv/bin/python scripts/bench_transport.py [--peers 54] [--rounds 1000]
         [--transports udp,rclpy,rclpy-callback]  (in this order; a name twice runs it twice)

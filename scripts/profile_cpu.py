@@ -7,7 +7,7 @@ for its sample in ``rcl_wait``. perf's ``cpu-clock`` event (a software clock, wh
 virtual machines without hardware counters) samples only what runs. This starts a run
 (``spm_aec run``, 54 controller processes unless told otherwise), waits until it steps,
 records every CPU for ``--seconds`` with perf, stops the run (SIGINT: the orderly stop) and
-prints the shares (docs/design.md, "Where the CPU is, by CPU time"). The run is not
+prints the shares (docs/design.md, "Where the CPU of a step goes"). The run is not
 recorded (--no-record).
 
     .venv/bin/python scripts/profile_cpu.py [--seconds 5] [-- other spm_aec run options]

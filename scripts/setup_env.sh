@@ -20,8 +20,8 @@ PY
 # The venv's interpreter: $PYTHON if set, else the distribution's Python 3.11 when it can make
 # a venv and has its headers, else python3. Debian's /usr/bin/python3.11 (statically linked)
 # ran this project's Python code 25-35 % faster than a default source build (pyenv's:
-# configure without --enable-optimizations, libpython shared): docs/design.md, "Where the CPU
-# is, by CPU time".
+# configure without --enable-optimizations, libpython shared): docs/performance.md, "Chosen,
+# against what it replaced".
 choose_python() {
   if [[ -n "${PYTHON:-}" ]]; then echo "$PYTHON"; return; fi
   if can_build_venv /usr/bin/python3.11; then echo /usr/bin/python3.11; else echo python3; fi

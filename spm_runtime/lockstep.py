@@ -275,7 +275,7 @@ class RunRecording:
     Messages are held and written to the file in batches (flush_if_full, once per step, and
     close): a write costs several times more as one of a step's many calls between a run's
     other work, whose code and data have left the caches by then, than in a loop of writes
-    (docs/design.md, "The recording in batches"). They are held in three lists (channel,
+    (docs/design.md, "Recording"). They are held in three lists (channel,
     bytes, log time) so that holding them allocates nothing the garbage collector tracks.
     A killed simulator loses the held messages with the chunk being filled; a closed one
     writes them."""
