@@ -241,7 +241,8 @@ class AdaptiveExcitationController(LocalController):
         a = self.settings.aec
         dt, e_q_tilde, sigma = self.dt, terms.e_q_tilde, a.leakage
         # a loop, not a generator expression: a generator's frame is a cost of its own in a
-        # controller whose code is cold at each step (docs/design.md, "Where the CPU of a step goes")
+        # controller whose code is cold at each step (docs/design.md, "Where the CPU of a
+        # step goes")
         theta = []
         if sigma > 0.0:
             for th, g, y, th0 in zip(self._theta, self._gains, terms.regressor, self._theta0,

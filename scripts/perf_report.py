@@ -39,6 +39,7 @@ DOC = REPO / "docs" / "performance.md"
 BEGIN = "<!-- figures: written by scripts/perf_report.py, do not edit by hand -->"
 END = "<!-- end of figures -->"
 PY = ".venv/bin/python"
+Row = tuple[str, str, str, str, str]  # what, figure, peer, target, command
 
 
 def run_bench(script: str, options: list[str], out: Path) -> dict | list | None:
@@ -61,47 +62,49 @@ def median(values: list[float]) -> float:
     return statistics.median(values) if values else float("nan")
 
 
-def simulator_rows(tmp: Path, andes: bool) -> list[tuple[str, str, str, str]]:
-    options = ["--h", "0.01", "--t-end", "3", *([] if andes else ["--skip-andes"])]
+def simulator_rows(tmp: Path, andes: bool) -> list[Row]:
+    options = ["--h", "0.01", "--t-end", "3", "--repeat", "3", *([] if andes else ["--skip-andes"])]
     figures = run_bench("bench_simulator.py", options, tmp / "sim.json")
     what = "DAE step of S2 (118 buses, 54 two-axis machines + IEEE exciters), h = 10 ms"
     if not figures:
-        return [(what, "failed", "", command("bench_simulator.py", options))]
+        return [(what, "failed", "", "", command("bench_simulator.py", options))]
     f = figures[0]
     ratio = f["andes_ms"] / f["product_ms"] if f["andes_ms"] else 0.0
     peer = (f"ANDES 2.0, same case: {f['andes_ms']:.2f} ms (x {ratio:.1f})"
             if f["andes_ms"] else "ANDES not run (`--no-andes` or its venv unavailable)")
+    met = "met" if f["product_ms"] <= 1.5 and not f["failure"] else "missed"
     return [(what, f"{f['product_ms']:.2f} ms wall, {f['product_cpu_ms']:.2f} ms CPU (median)",
-             peer, command("bench_simulator.py", options))]
+             peer, f"≤ 1.5 ms: {met}", command("bench_simulator.py", options))]
 
 
-def estimator_rows(tmp: Path) -> list[tuple[str, str, str, str]]:
+def estimator_rows(tmp: Path) -> list[Row]:
     options = ["--t-end", "0.5", "--repeat", "3"]
     f = run_bench("bench_estimators.py", options, tmp / "est.json")
     what = "one AEC update (E'_q from the plant's state), 54 machines' streams of S2"
     if not f:
-        return [(what, "failed", "", command("bench_estimators.py", options))]
+        return [(what, "failed", "", "", command("bench_estimators.py", options))]
     return [(what, f"{f['plant']['aec_update_us']:.1f} µs",
              f"algebraic E'_q {f['algebraic']['aec_update_us']:.1f} µs, "
-             f"EKF {f['ekf']['aec_update_us']:.1f} µs", command("bench_estimators.py", options))]
+             f"EKF {f['ekf']['aec_update_us']:.1f} µs", "",
+             command("bench_estimators.py", options))]
 
 
-def transport_rows(tmp: Path, peers: int) -> list[tuple[str, str, str, str]]:
+def transport_rows(tmp: Path, peers: int) -> list[Row]:
     options = ["--peers", str(peers), "--rounds", "300", "--transports", "udp,rclpy-callback"]
     figures = run_bench("bench_transport.py", options, tmp / "transport.json")
     what = f"the lockstep exchange alone, 1 driver and {peers} peer processes (no plant, no law)"
     if not figures:
-        return [(what, "failed", "", command("bench_transport.py", options))]
+        return [(what, "failed", "", "", command("bench_transport.py", options))]
     by = {f["transport"]: f for f in figures}
     r, u = by["rclpy-callback"], by["udp"]
     return [(what, f"rclpy/Fast DDS {r['total_ms_per_round']:.2f} ms CPU per round, "
                    f"{r['rounds_per_s']:.0f} rounds/s",
-             f"plain UDP {u['total_ms_per_round']:.2f} ms, {u['rounds_per_s']:.0f} rounds/s",
+             f"plain UDP {u['total_ms_per_round']:.2f} ms, {u['rounds_per_s']:.0f} rounds/s", "",
              command("bench_transport.py", options))]
 
 
 def runtime_rows(tmp: Path, configs: list[str], t_end: str, repeat: str,
-                 label: dict[str, str]) -> list[tuple[str, str, str, str]]:
+                 label: dict[str, str]) -> list[Row]:
     """label: configuration -> 'main' | 'peer' | 'rec' (one of each)."""
     options = ["--t-end", t_end, "--repeat", repeat, "--configs", ",".join(configs)]
     results = run_bench("bench_runtime.py", options, tmp / f"runtime_{configs[0]}.json")
@@ -110,7 +113,7 @@ def runtime_rows(tmp: Path, configs: list[str], t_end: str, repeat: str,
     layout = "composed (simulator + 54 controllers, one process)" if "composed" in role["main"] \
         else "54 controller processes + simulator"
     if not results:
-        return [(f"S2 run, {layout}", "failed", "", cmd)]
+        return [(f"S2 run, {layout}", "failed", "", "", cmd)]
 
     def cpu_ms(config: str) -> float:
         return median([r["cpu_us_per_step"]["total"] for r in results[config]]) / 1e3
@@ -129,6 +132,8 @@ def runtime_rows(tmp: Path, configs: list[str], t_end: str, repeat: str,
     peer_name = {"composed-dds": "through Fast DDS instead of direct routes",
                  "waitset-loop": "controllers on a wait-set loop instead of the DDS thread"}
     cpu_ratio = paired(main, peer, lambda r: r["cpu_us_per_step"]["total"])
+    target = 300 if "composed" in main else 100
+    met = "met" if rate(main) >= target else "missed"
     rec_cpu = paired(rec, main, lambda r: r["cpu_us_per_step"]["total"])
     rec_rate = paired(rec, main, lambda r: r["stats"]["steps_per_s"])
     return [
@@ -136,15 +141,17 @@ def runtime_rows(tmp: Path, configs: list[str], t_end: str, repeat: str,
          "start-up to step 0",
          f"{cpu_ms(main):.1f} ms / {rate(main):.0f} steps/s / {startup(main):.1f} s",
          f"{peer_name.get(peer, peer)}: {cpu_ms(peer):.1f} ms / {rate(peer):.0f} steps/s "
-         f"(the project's design x {cpu_ratio:.2f} its CPU per step, paired)", cmd),
+         f"(the project's design x {cpu_ratio:.2f} its CPU per step, paired)",
+         f"≥ {target} steps/s: {met}", cmd),
         ("the same, recording in the simulator (MCAP): its cost",
          f"CPU per step {100 * (rec_cpu - 1):+.0f} %, steps/s {100 * (rec_rate - 1):+.0f} % "
          f"({cpu_ms(rec):.1f} ms, {rate(rec):.0f} steps/s)",
-         "the same run without recording (row above), paired", cmd),
+         "the same run without recording (row above), paired",
+         f"≤ +10 % CPU: {'met' if rec_cpu <= 1.10 else 'missed'}", cmd),
     ]
 
 
-def table(rows: list[tuple[str, str, str, str]], processes: bool) -> str:
+def table(rows: list[Row], processes: bool) -> str:
     load = os.getloadavg()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
                             capture_output=True, text=True).stdout.strip() or "unknown"
@@ -152,8 +159,9 @@ def table(rows: list[tuple[str, str, str, str]], processes: bool) -> str:
              f"Measured at commit {commit} on {os.cpu_count()} cores, load average "
              f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min) when written; "
              + ("with" if processes else "without") + " the 54-process runs (`--processes`).",
-             "", "| what | figure | peer, same run | command |", "|---|---|---|---|"]
-    lines += [f"| {what} | {figure} | {peer} | {cmd} |" for what, figure, peer, cmd in rows]
+             "", "| what | figure | peer, same run | target | command |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {' | '.join(row)} |" for row in rows]
     return "\n".join([*lines, "", END])
 
 
