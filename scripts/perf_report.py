@@ -4,7 +4,7 @@
 Runs the project's benchmarks, each printing its figure with a peer side by side in the same
 run (ANDES on the same case, other E'_q sources, plain UDP under the same exchange, the
 previous design's transport), and rewrites the table between the markers of
-docs/performance.md (the rest of the file is kept):
+docs/performance.md and the README's handful of figures (the rest of both files is kept):
 
     .venv/bin/python scripts/perf_report.py               # quick: a few minutes on 2 cores
     .venv/bin/python scripts/perf_report.py --processes   # adds the 54-process runs (longer)
@@ -39,7 +39,12 @@ DOC = REPO / "docs" / "performance.md"
 BEGIN = "<!-- figures: written by scripts/perf_report.py, do not edit by hand -->"
 END = "<!-- end of figures -->"
 PY = ".venv/bin/python"
+README = REPO / "README.md"
+README_BEGIN = "<!-- headline figures: written by scripts/perf_report.py -->"
+README_END = "<!-- end of headline figures -->"
 Row = tuple[str, str, str, str, str]  # what, figure, peer, target, command
+# the README's handful: (what, figure, peer), appended by the row builders below
+HEADLINES: list[tuple[str, str, str]] = []
 
 
 def run_bench(script: str, options: list[str], out: Path) -> dict | list | None:
@@ -73,6 +78,9 @@ def simulator_rows(tmp: Path, andes: bool) -> list[Row]:
     peer = (f"ANDES 2.0, same case: {f['andes_ms']:.2f} ms (x {ratio:.1f})"
             if f["andes_ms"] else "ANDES not run (`--no-andes` or its venv unavailable)")
     met = "met" if f["product_ms"] <= 1.5 and not f["failure"] else "missed"
+    HEADLINES.append(("DAE step of S2, h = 10 ms", f"{f['product_ms']:.1f} ms",
+                      f"ANDES 2.0 on the same case: {f['andes_ms']:.1f} ms"
+                      if f["andes_ms"] else "ANDES not run"))
     return [(what, f"{f['product_ms']:.2f} ms wall, {f['product_cpu_ms']:.2f} ms CPU (median)",
              peer, f"≤ 1.5 ms: {met}", command("bench_simulator.py", options))]
 
@@ -136,6 +144,12 @@ def runtime_rows(tmp: Path, configs: list[str], t_end: str, repeat: str,
     met = "met" if rate(main) >= target else "missed"
     rec_cpu = paired(rec, main, lambda r: r["cpu_us_per_step"]["total"])
     rec_rate = paired(rec, main, lambda r: r["stats"]["steps_per_s"])
+    short = "composed run" if "composed" in main else "54-process run"
+    short_peer = {"composed-dds": "through Fast DDS", "waitset-loop": "wait-set loop"}
+    HEADLINES.append((f"{short} of S2, AEC on 54 machines", f"{rate(main):.0f} lockstep steps/s",
+                      f"{short_peer.get(peer, peer)}: {rate(peer):.0f} steps/s"))
+    HEADLINES.append((f"recording that {short} to MCAP",
+                      f"{100 * (rec_cpu - 1):+.0f} % CPU per step", "the same run unrecorded"))
     return [
         (f"S2 lockstep run, AEC, {layout}, no recording: CPU per step / steps per s / "
          "start-up to step 0",
@@ -186,17 +200,29 @@ def main() -> int:
             rows += runtime_rows(tmp, ["new", "waitset-loop", "new+rec"], "3", "3",
                                  {"new": "main", "waitset-loop": "peer", "new+rec": "rec"})
     text = table(rows, args.processes)
+    headlines = "\n".join([README_BEGIN, "| what | figure | peer |", "|---|---|---|",
+                           *(f"| {' | '.join(h)} |" for h in HEADLINES), README_END])
     print(text)
+    print(headlines)
     if args.no_write:
         return 0
-    doc = args.doc.read_text()
-    if BEGIN not in doc or END not in doc:
-        print(f"{args.doc}: no markers {BEGIN!r} ... {END!r}", file=sys.stderr)
-        return 1
-    head, rest = doc.split(BEGIN, 1)
-    args.doc.write_text(head + text + rest.split(END, 1)[1])
-    print(f"wrote {args.doc}")
+    for path, begin, end, new in ((args.doc, BEGIN, END, text),
+                                  (README, README_BEGIN, README_END, headlines)):
+        if not replace_between(path, begin, end, new):
+            return 1
     return 0
+
+
+def replace_between(path: Path, begin: str, end: str, new: str) -> bool:
+    """Rewrite the part of PATH from the line BEGIN to the line END (both kept) as NEW."""
+    doc = path.read_text()
+    if begin not in doc or end not in doc:
+        print(f"{path}: no markers {begin!r} ... {end!r}", file=sys.stderr)
+        return False
+    head, rest = doc.split(begin, 1)
+    path.write_text(head + new + rest.split(end, 1)[1])
+    print(f"wrote {path}")
+    return True
 
 
 if __name__ == "__main__":
