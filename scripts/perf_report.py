@@ -68,7 +68,8 @@ def median(values: list[float]) -> float:
 
 
 def simulator_rows(tmp: Path, andes: bool) -> list[Row]:
-    options = ["--h", "0.01", "--t-end", "3", "--repeat", "3", *([] if andes else ["--skip-andes"])]
+    options = ["--h", "0.01", "--t-end", "10", "--repeat", "3",
+               *([] if andes else ["--skip-andes"])]
     figures = run_bench("bench_simulator.py", options, tmp / "sim.json")
     what = "DAE step of S2 (118 buses, 54 two-axis machines + IEEE exciters), h = 10 ms"
     if not figures:
@@ -193,7 +194,7 @@ def main() -> int:
         rows = simulator_rows(tmp, not args.no_andes)
         rows += estimator_rows(tmp)
         rows += transport_rows(tmp, 54 if args.processes else 8)
-        rows += runtime_rows(tmp, ["composed", "composed-dds", "composed+rec"], "2", "2",
+        rows += runtime_rows(tmp, ["composed", "composed-dds", "composed+rec"], "3", "3",
                              {"composed": "main", "composed-dds": "peer",
                               "composed+rec": "rec"})
         if args.processes:
