@@ -133,9 +133,17 @@ def runtime_rows(tmp: Path, configs: list[str], t_end: str, repeat: str,
     def startup(config: str) -> float:
         return median([r["stats"]["startup_s"] for r in results[config]])
 
+    def ratios(config: str, ref: str, key) -> list[float]:
+        return [key(a) / key(b) for a, b in zip(results[config], results[ref], strict=False)
+                if key(b)]
+
     def paired(config: str, ref: str, key) -> float:
-        return median([key(a) / key(b) for a, b in zip(results[config], results[ref],
-                                                       strict=False) if key(b)])
+        return median(ratios(config, ref, key))
+
+    def spread(config: str, ref: str) -> str:
+        """The paired CPU ratios' range: a difference inside it is the machine's drift."""
+        r = ratios(config, ref, lambda run: run["cpu_us_per_step"]["total"])
+        return f"x {min(r):.2f}-{max(r):.2f} over {len(r)} pairs" if r else "no pairs"
 
     main, peer, rec = role["main"], role["peer"], role["rec"]
     peer_name = {"composed-dds": "through Fast DDS instead of direct routes",
@@ -156,12 +164,13 @@ def runtime_rows(tmp: Path, configs: list[str], t_end: str, repeat: str,
          "start-up to step 0",
          f"{cpu_ms(main):.1f} ms / {rate(main):.0f} steps/s / {startup(main):.1f} s",
          f"{peer_name.get(peer, peer)}: {cpu_ms(peer):.1f} ms / {rate(peer):.0f} steps/s "
-         f"(the project's design x {cpu_ratio:.2f} its CPU per step, paired)",
+         f"(the project's design x {cpu_ratio:.2f} its CPU per step, paired median; "
+         f"{spread(main, peer)})",
          f"≥ {target} steps/s: {met}", cmd),
         ("the same, recording in the simulator (MCAP): its cost",
          f"CPU per step {100 * (rec_cpu - 1):+.0f} %, steps/s {100 * (rec_rate - 1):+.0f} % "
          f"({cpu_ms(rec):.1f} ms, {rate(rec):.0f} steps/s)",
-         "the same run without recording (row above), paired",
+         f"the same run without recording (row above), paired median ({spread(rec, main)})",
          f"≤ +10 % CPU: {'met' if rec_cpu <= 1.10 else 'missed'}", cmd),
     ]
 
