@@ -124,7 +124,7 @@ class Sha256Mac:
     """HMAC-SHA256 of one key (RFC 2104) with the key's inner and outer SHA-256 states made
     once: a tag continues copies of them. The same function as ``hmac.digest(key, message,
     "sha256")`` (test/test_auth.py), for about half its CPU on a command's 43 bytes: OpenSSL 3,
-    behind hmac.digest, looks the MAC algorithm up again on every call (scripts/bench_auth.py).
+    behind hmac.digest, looks the MAC algorithm up again on every call (docs/performance.md).
     A tag is computed twice per machine and step, by the controller and by the simulator."""
 
     __slots__ = ("_inner", "_outer")
@@ -274,8 +274,9 @@ def main(argv: list[str] | None = None) -> int:
                                                "each) from a run key file, into DIR (0700)")
     machines.add_argument("run_key", type=Path)
     machines.add_argument("directory", type=Path)
-    machines.add_argument("--machines", nargs="+", required=True, metavar="N|A-B",
-                          help="1-based machine indices or ranges a-b")
+    machines.add_argument("--machines", nargs="+", action="extend", required=True,
+                          metavar="N|A-B", help="1-based machine indices or ranges a-b "
+                                                "(repeated, they add up)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
