@@ -23,6 +23,7 @@ A task is deterministic: the same task gives the same numbers, bit for bit, in a
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import dataclasses
 import functools
@@ -144,15 +145,31 @@ def _files_digest(paths: list[Path]) -> str:
     return h.hexdigest()[:32]
 
 
+def code_text(path: Path) -> str:
+    """A module's code without its comments and docstrings (its AST): editing the words
+    around the code does not change the results' keys."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+                and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree, include_attributes=False)
+
+
 @functools.cache
 def code_digest(controller: str = "aec") -> str:
-    """Digest of the source files that compute a result of this controller kind (once per
-    process)."""
-    files = []
+    """Digest of the code (comments and docstrings left out) that computes a result of this
+    controller kind, once per process."""
+    h = hashlib.sha256()
     for name in _PLANT_CODE + (_CONTROLLER_CODE if controller != "none" else ()):
         p = _PACKAGE_ROOT / name
-        files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
-    return _files_digest(files)
+        for f in sorted(p.rglob("*.py")) if p.is_dir() else [p]:
+            h.update(str(f.relative_to(_PACKAGE_ROOT)).encode())
+            h.update(code_text(f).encode())
+    return h.hexdigest()[:32]
 
 
 def scenario_identity(sc: Scenario) -> dict[str, Any]:

@@ -26,6 +26,7 @@ from spm_analysis.screen_store import ResultStore
 from spm_analysis.screen_task import (
     ScreenOptions,
     ScreenTask,
+    code_text,
     contingency_scenario,
     screen_contingency,
     simulate,
@@ -224,3 +225,11 @@ def test_a_task_row_has_every_column_and_the_task_key_is_its_identity(base, para
     assert aec_changed.key != b.key
     row = screen_contingency(a)
     assert row["key"] == a.key and not row["error"]
+
+
+def test_the_code_digest_ignores_comments_and_docstrings_not_code(tmp_path):
+    a, b, c = (tmp_path / f"{n}.py" for n in "abc")
+    a.write_text('"""Module."""\n\ndef f(x):\n    """Doc."""\n    return x + 1  # one\n')
+    b.write_text('"""Another text."""\n# a comment\n\ndef f(x):\n    return x + 1\n')
+    c.write_text('def f(x):\n    return x + 2\n')
+    assert code_text(a) == code_text(b) != code_text(c)
