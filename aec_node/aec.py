@@ -29,7 +29,7 @@ import numpy as np
 from spm_sim.measurement import LocalMeasurement
 from spm_sim.units import OMEGA_S
 
-from .base import Equilibrium, LocalController, LocalMachineParams, limit_output
+from .base import Equilibrium, LocalController, LocalMachineParams, OutputLimit
 from .estimators import TransientVoltages, dq_voltages
 from .settings import ControllerSettings
 
@@ -175,7 +175,10 @@ class AdaptiveExcitationController(LocalController):
         self._est: TransientVoltages | None = None
         self._weights = lyapunov_weights(params, a.c1)
         self.samples = 0  # control samples computed
-        self.saturated_samples = 0  # ... of which |u| was limited to u_max
+        self.saturated_samples = 0  # ... of which u was limited (settings.limit)
+        lim = settings.limit
+        self._limit = OutputLimit(lim.mode, a.u_max, lim.forcing_v_t, lim.forcing_hold_s,
+                                  params, "AEC")
         super().__init__(params, settings, dt)
 
     @staticmethod
@@ -215,7 +218,7 @@ class AdaptiveExcitationController(LocalController):
         # u_k from ϑ̂_k (eq. 17: u = -(φ + χ + c1 Ẽ_q))
         law = -(dot(self._theta, terms.regressor) + a.c1 * terms.e_q_tilde)
         self._u_raw = a.output_gain * law
-        self._u = limit_output(self._u_raw, a.u_max)
+        self._u = self._limit.apply(self._u_raw, m, eq)
         self.samples += 1
         saturated = self._u != self._u_raw
         self.saturated_samples += saturated

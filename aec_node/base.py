@@ -52,9 +52,14 @@ class LocalMachineParams:
     H: float = math.nan
     D: float = 0.0
     mva: float = math.nan  # own rating, MVA (the EKF's P/Q noise is a fraction of it)
+    # the unit's field-voltage floor and ceiling, pu, from its own exciter's data
+    # (spm_sim.exciters.field_voltage_limits; NaN: no exciter data): limit modes other than
+    # symmetric bound E_fd0 + u by them
+    e_fd_min: float = math.nan
+    e_fd_max: float = math.nan
 
     NAMES: ClassVar[tuple[str, ...]] = ("x_d", "x_q", "x_d_p", "x_q_p", "T_d0_p", "T_q0_p",
-                                        "H", "D", "mva")
+                                        "H", "D", "mva", "e_fd_min", "e_fd_max")
 
     @classmethod
     def from_dict(cls, values: dict[str, Any], ignore_unknown: bool = False
@@ -108,6 +113,7 @@ class Equilibrium:
     e_d_prime: float  # NaN when the source cannot give it
     i_d: float
     i_q: float
+    e_fd: float = math.nan  # the field voltage measured there (NaN: a given equilibrium)
 
 
 def make_eq_prime_source(settings: ControllerSettings, params: LocalMachineParams
@@ -163,6 +169,54 @@ def limit_output(u: float, u_max: float) -> float:
     return min(max(u, -u_max), u_max)
 
 
+class OutputLimit:
+    """The bounds on u of a controller that is its unit's excitation system (E_fd = E_fd0 +
+    u), by settings.limit.mode (docs/controllers.md, "Output limits"):
+
+    - symmetric: |u| <= u_max (0 or inf: no limit), one band for every unit;
+    - ceiling: E_fd0 + u within the unit's own field-voltage floor and ceiling
+      (LocalMachineParams e_fd_min, e_fd_max; u_max not used), as an exciter's output limits
+      bound its E_fd;
+    - forcing: |u| <= u_max, except that while V_t is below forcing_v_t of its pre-disturbance
+      value, and for forcing_hold_s after, the upper bound is the ceiling (field forcing on a
+      voltage dip), the lower bound staying -u_max (and above the floor).
+    The state (the forcing's hold) moves with the samples' times only: the same samples give
+    the same bounds in any process.
+    """
+
+    def __init__(self, mode: str, u_max: float, forcing_v_t: float, forcing_hold_s: float,
+                 params: LocalMachineParams, who: str) -> None:
+        self.mode = mode
+        self.band = u_max if u_max > 0.0 and math.isfinite(u_max) else math.inf
+        self.forcing_v_t = forcing_v_t
+        self.forcing_hold_s = forcing_hold_s
+        self.floor, self.ceiling = params.e_fd_min, params.e_fd_max
+        if mode != "symmetric" and not (math.isfinite(self.ceiling)
+                                        and math.isfinite(self.floor)):
+            raise ValueError(f"{who}: limit.mode {mode} needs the unit's field-voltage limits "
+                             f"(machine parameters e_fd_min, e_fd_max; its exciter data)")
+        self.forcing_until = -math.inf
+        self.forcing = False  # forcing now (the last sample's bounds)
+
+    def bounds(self, m: LocalMeasurement, eq: Equilibrium) -> tuple[float, float]:
+        if self.mode == "symmetric":
+            return -self.band, self.band
+        if not math.isfinite(eq.e_fd):
+            raise ValueError(f"limit.mode {self.mode} needs the equilibrium's E_fd "
+                             f"(equilibrium.source first_sample)")
+        floor, head = self.floor - eq.e_fd, self.ceiling - eq.e_fd
+        if self.mode == "ceiling":
+            return floor, head
+        if m.v_t < self.forcing_v_t * eq.v_t:
+            self.forcing_until = m.t + self.forcing_hold_s
+        self.forcing = m.t <= self.forcing_until + 1e-12
+        return max(-self.band, floor), head if self.forcing else min(self.band, head)
+
+    def apply(self, u: float, m: LocalMeasurement, eq: Equilibrium) -> float:
+        lo, hi = self.bounds(m, eq)
+        return min(max(u, lo), hi)
+
+
 class LocalController:
     """Sample handling shared by all kinds; subclasses give the control law."""
 
@@ -203,8 +257,9 @@ class LocalController:
             raise ValueError(f"{self.kind}: equilibrium measurement unusable: "
                              f"{reason or 'E_q source cannot estimate it'}")
         v_d, v_q = dq_voltages(m0.v_t, m0.delta_rel)
+        e_fd = m0.e_fd if m0.step >= 0 else math.nan  # step -1: a given equilibrium
         self.equilibrium = Equilibrium(m0.v_t, m0.delta_rel, v_d, v_q, m0.p_e, m0.q_e,
-                                       est.e_q_prime, est.e_d_prime, est.i_d, est.i_q)
+                                       est.e_q_prime, est.e_d_prime, est.i_d, est.i_q, e_fd)
         self._on_equilibrium(self.equilibrium)
         LOG.debug("%s: equilibrium captured %s", self.kind, self.equilibrium)
 
@@ -212,14 +267,15 @@ class LocalController:
         """Collect valid samples; once equilibrium.samples are in, their mean is the
         equilibrium (noisy sensors: the mean of N samples has 1/√N of one sample's error)."""
         self._equilibrium_samples.append((m.v_t, m.delta_rel, m.p_e, m.q_e, est.e_q_prime,
-                                          est.e_d_prime, est.i_d, est.i_q))
+                                          est.e_d_prime, est.i_d, est.i_q, m.e_fd))
         if len(self._equilibrium_samples) < self.settings.equilibrium.samples:
             return False
-        v_t, delta_rel, p_e, q_e, e_q, e_d, i_d, i_q = (
+        v_t, delta_rel, p_e, q_e, e_q, e_d, i_d, i_q, e_fd = (
             math.fsum(column) / len(column) for column in zip(*self._equilibrium_samples,
                                                               strict=True))
         v_d, v_q = dq_voltages(v_t, delta_rel)
-        self.equilibrium = Equilibrium(v_t, delta_rel, v_d, v_q, p_e, q_e, e_q, e_d, i_d, i_q)
+        self.equilibrium = Equilibrium(v_t, delta_rel, v_d, v_q, p_e, q_e, e_q, e_d, i_d, i_q,
+                                       e_fd)
         self._on_equilibrium(self.equilibrium)
         LOG.debug("%s: equilibrium averaged over %d samples %s", self.kind,
                   len(self._equilibrium_samples), self.equilibrium)

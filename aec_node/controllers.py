@@ -12,6 +12,7 @@ from typing import Any
 from spm_sim.dynamics import case_machine_data, nominal_params
 from spm_sim.interface import MachineId
 from spm_sim.scenario import Scenario
+from spm_sim.simulator import unit_field_limits
 
 from .aec import AdaptiveExcitationController
 from .base import LocalController, LocalMachineParams, NoController
@@ -27,13 +28,17 @@ CONTROLLER_CLASSES: dict[str, type[LocalController]] = {
 
 def local_machine_params(scenario: Scenario, machine: MachineId) -> LocalMachineParams:
     """A machine's own nominal parameters (system base) as its controller knows them: the
-    scenario's dynamics row, as the scenario's machine model uses it. Every path that builds
-    a controller (launcher, composed mode, ``ros2 run`` nodes, the offline loop) takes them
+    scenario's dynamics row, as the scenario's machine model uses it, and the floor and
+    ceiling of its field voltage from its own exciter's data. Every path that builds a
+    controller (launcher, composed mode, ``ros2 run`` nodes, the offline loop) takes them
     from here."""
     data = case_machine_data(scenario.case, scenario.dynamics)
     machine.check(len(data))
-    return LocalMachineParams.from_object(
-        nominal_params(data, machine.position, scenario.machine_model))
+    e_fd_min, e_fd_max = unit_field_limits(scenario.case, scenario.dynamics,
+                                           scenario.machine_model)[machine.position]
+    return replace(LocalMachineParams.from_object(
+        nominal_params(data, machine.position, scenario.machine_model)),
+        e_fd_min=e_fd_min, e_fd_max=e_fd_max)
 
 
 def make_controller(kind: str, params: LocalMachineParams | dict[str, Any],

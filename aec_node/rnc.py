@@ -43,7 +43,7 @@ from typing import Any
 from spm_sim.measurement import LocalMeasurement
 from spm_sim.units import OMEGA_S
 
-from .base import Equilibrium, LocalController, LocalMachineParams, limit_output
+from .base import Equilibrium, LocalController, LocalMachineParams, OutputLimit
 from .estimators import TransientVoltages
 from .settings import ControllerSettings, RncSettings
 
@@ -80,6 +80,9 @@ class FeedbackLinearizingController(LocalController):
         self.e_q0 = math.nan  # E_q at the equilibrium = E_f0 of the design model
         self.passive = False  # True for units with |I_q0| < i_q_min (condensers)
         self._diag: dict[str, float] = {}
+        lim = settings.limit
+        self._limit = OutputLimit(lim.mode, settings.rnc.u_max, lim.forcing_v_t,
+                                  lim.forcing_hold_s, params, "RNC")
         super().__init__(params, settings, dt)
 
     def _on_equilibrium(self, eq: Equilibrium) -> None:
@@ -104,7 +107,7 @@ class FeedbackLinearizingController(LocalController):
             return 0.0
         e_f_offset = (e_q - self.e_q0) + (p.T_d0_p * q_int * m.omega - d_p + v_f) / i_q
         u_raw = r.output_gain * e_f_offset
-        u = limit_output(u_raw, r.u_max)
+        u = self._limit.apply(u_raw, m, eq)
         self._diag = {"e_q_tilde": est.e_q_prime - eq.e_q_prime, "back_emf": e_q,
                       "q_internal": q_int, "delta_p_e": d_p, "v_f": v_f, "i_q_used": i_q,
                       "e_f_offset": e_f_offset, "u": u, "u_unlimited": u_raw}

@@ -31,6 +31,7 @@ EQUILIBRIUM_SOURCES = ("first_sample", "explicit", "given")
 INITIAL_ESTIMATES = ("zero", "nominal", "given")
 ON_REJECT = ("hold", "zero")
 ANTI_WINDUP = ("off", "freeze")
+LIMIT_MODES = ("symmetric", "ceiling", "forcing")
 
 
 @dataclass(frozen=True)
@@ -177,6 +178,16 @@ class RncSettings:
 
 
 @dataclass(frozen=True)
+class LimitSettings:
+    """How u is bounded (aec_node.base.OutputLimit; docs/controllers.md, "Output limits").
+    The band is each kind's own u_max (aec.u_max, rnc.u_max)."""
+
+    mode: str = "symmetric"  # symmetric | ceiling | forcing
+    forcing_v_t: float = 0.9  # forcing: below this fraction of V_t0 the ceiling is allowed
+    forcing_hold_s: float = 0.5  # ... and for this long after V_t is back above it, s
+
+
+@dataclass(frozen=True)
 class ControllerSettings:
     kind: str = "aec"
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
@@ -185,6 +196,7 @@ class ControllerSettings:
     equilibrium: EquilibriumSettings = field(default_factory=EquilibriumSettings)
     aec: AecSettings = field(default_factory=AecSettings)
     rnc: RncSettings = field(default_factory=RncSettings)
+    limit: LimitSettings = field(default_factory=LimitSettings)
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -250,6 +262,14 @@ def validate_settings(s: ControllerSettings) -> None:
     _check(_positive(r.i_q_min), "rnc.i_q_min must be > 0")
     _check(_positive(r.output_gain), "rnc.output_gain must be > 0")
     _check(r.u_max >= 0.0, "rnc.u_max must be >= 0 (0 = no limit)")
+    lim = s.limit
+    _check(lim.mode in LIMIT_MODES, f"limit.mode '{lim.mode}' not in {LIMIT_MODES}")
+    _check(0.0 < lim.forcing_v_t <= 1.0, "limit.forcing_v_t must be in (0, 1]")
+    _check(lim.forcing_hold_s >= 0.0 and math.isfinite(lim.forcing_hold_s),
+           "limit.forcing_hold_s must be >= 0")
+    _check(lim.mode == "symmetric" or eq.source != "given",
+           f"limit.mode {lim.mode} needs the equilibrium's E_fd: equilibrium.source "
+           f"first_sample or explicit")
 
 
 def validate_ekf(e: EkfSettings) -> None:
@@ -277,6 +297,7 @@ _GROUPS = {
     "equilibrium": EquilibriumSettings,
     "aec": AecSettings,
     "rnc": RncSettings,
+    "limit": LimitSettings,
 }
 
 

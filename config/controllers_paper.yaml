@@ -67,3 +67,7 @@
       output_gain: 0.05            # u = output_gain (E_f - E_f0): 1/20 = 1/(K_A T_C/T_B) of the
                                    # AC4C sample exciter of the generators (avr_summing runs)
       u_max: 0.1                   # |u| limit, pu (0 = none)
+    limit:                         # how u is bounded (docs/controllers.md, "Output limits")
+      mode: symmetric              # symmetric (|u| <= u_max) | ceiling | forcing
+      forcing_v_t: 0.9             # forcing: V_t below this share of V_t0 allows the ceiling
+      forcing_hold_s: 0.5          # ... and for this long after, s

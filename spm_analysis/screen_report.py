@@ -97,13 +97,17 @@ def summary_rows(kinds: list[str], table: dict, faults: bool) -> list[str]:
     return lines
 
 
-def comparison(kind: str, table: dict, tol: float) -> dict[str, Any]:
-    """kind against the IEEE exciters on the contingencies both have."""
+def comparison(kind: str, table: dict, tol: float, hi: float) -> dict[str, Any]:
+    """kind against the IEEE exciters on the contingencies both have; `informative`: the
+    faults whose CCT is below the bracket's end hi with one of the two at least (where both
+    are at the end, the screen says only that both clear anything it tried)."""
     mine, ref = table.get(kind, {}), table.get(REFERENCE, {})
     common = sorted(set(mine) & set(ref))
     faults = [c for c in common if mine[c]["is_fault"]
               and math.isfinite(cct_value(mine[c])) and math.isfinite(cct_value(ref[c]))]
     diff = {c: cct_value(mine[c]) - cct_value(ref[c]) for c in faults}
+    informative = [c for c in faults
+                   if min(cct_value(mine[c]), cct_value(ref[c])) < hi - 1e-9]
     both_damped = [c for c in common if math.isfinite(mine[c]["sigma_env"])
                    and math.isfinite(ref[c]["sigma_env"])]
     better_sigma = [c for c in both_damped if mine[c]["sigma_env"] < ref[c]["sigma_env"]]
@@ -113,6 +117,10 @@ def comparison(kind: str, table: dict, tol: float) -> dict[str, Any]:
         "cct_not_shorter": sum(d >= -tol * (1 - 1e-9) for d in diff.values()),
         "cct_shorter": sum(d < -tol * (1 - 1e-9) for d in diff.values()),
         "cct_longer": sum(d > tol * (1 + 1e-9) for d in diff.values()),
+        "informative": len(informative),
+        "informative_shorter": sum(diff[c] < -tol * (1 - 1e-9) for c in informative),
+        "informative_longer": sum(diff[c] > tol * (1 + 1e-9) for c in informative),
+        "informative_median_diff": _median([diff[c] for c in informative]),
         "median_diff": _median(list(diff.values())), "worst": worst,
         "worst_diff": diff[worst] if worst else math.nan,
         "damped_both": len(both_damped), "sigma_better": len(better_sigma),
@@ -226,21 +234,25 @@ def write_report(out: Path, rows: list[dict[str, Any]], definition: dict[str, An
               "least-damped significant mode; both only where the damping run kept "
               "synchronism. V recovery: from clearing until every bus is above 0.9 pu for "
               "good. Field effort: mean over machines of ∫|E_fd − E_fd(0)| dt.", ""]
-    comparisons = {k: comparison(k, table, tol) for k in kinds if k != REFERENCE}
+    hi = float(opt["cct_bracket"][1])
+    comparisons = {k: comparison(k, table, tol, hi) for k in kinds if k != REFERENCE}
     if REFERENCE in table and comparisons:
         lines += ["## Against the IEEE exciters", "",
                   "| controller | faults compared | CCT ≥ IEEE (within tolerance) | "
-                  "shorter by more | longer by more | median ΔCCT ms | worst ΔCCT ms "
-                  "(contingency) | σ_env better | stable where IEEE is not | "
-                  "unstable where IEEE is stable |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "shorter by more | longer by more | median ΔCCT ms | faults with a CCT "
+                  "below the bracket's end | of those shorter / longer | their median ΔCCT "
+                  "ms | worst ΔCCT ms (contingency) | σ_env better | stable where IEEE is "
+                  "not | unstable where IEEE is stable |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for kind, c in comparisons.items():
             n = max(c["faults"], 1)
             worst = f"{_ms(c['worst_diff'])} ({c['worst']})" if c["worst"] else "–"
             lines.append(
                 f"| {_label(kind)} | {c['faults']} | {c['cct_not_shorter']} "
                 f"({100 * c['cct_not_shorter'] / n:.0f} %) | {c['cct_shorter']} | "
-                f"{c['cct_longer']} | {_ms(c['median_diff'])} | {worst} | "
+                f"{c['cct_longer']} | {_ms(c['median_diff'])} | {c['informative']} | "
+                f"{c['informative_shorter']} / {c['informative_longer']} | "
+                f"{_ms(c['informative_median_diff'])} | {worst} | "
                 f"{c['sigma_better']} of {c['damped_both']} | {c['stable_here_not_ref']} | "
                 f"{c['stable_ref_not_here']} |")
         lines += ["", *verdict(comparisons, tol, definition), ""]
@@ -287,9 +299,13 @@ def verdict(comparisons: dict[str, dict], tol: float, definition: dict) -> list[
         parts.append(
             f"with {_label(kind)} the CCT is at least the IEEE exciters' (within "
             f"{1e3 * tol:g} ms) on {c['cct_not_shorter']} of {c['faults']} faults "
-            f"({100 * c['cct_not_shorter'] / c['faults']:.0f} %), shorter on "
-            f"{c['cct_shorter']}, median difference {_ms(c['median_diff'])} ms; its post-fault "
-            f"damping is better on {c['sigma_better']} of {c['damped_both']}")
+            f"({100 * c['cct_not_shorter'] / c['faults']:.0f} %); of the "
+            f"{c['informative']} faults whose CCT is below the bracket's end with either, "
+            f"it is shorter on {c['informative_shorter']} and longer on "
+            f"{c['informative_longer']} (median {_ms(c['informative_median_diff'])} ms); its "
+            f"post-fault damping is better on {c['sigma_better']} of {c['damped_both']}"
+            + (f"; it loses synchronism where the IEEE exciters do not on "
+               f"{c['stable_ref_not_here']}" if c["stable_ref_not_here"] else ""))
     out[0] += "; ".join(parts) + "." if parts else "no faults were compared."
     return out
 

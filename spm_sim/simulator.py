@@ -34,21 +34,28 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
-from spm_sim.case import load_case, resolve_case_dir
+from spm_sim.case import Case, load_case, resolve_case_dir
 from spm_sim.dae import NewtonError, TrapezoidalSolver
-from spm_sim.dynamics import MachineParams, load_dynamics, nominal_params
+from spm_sim.dynamics import (
+    MachineData,
+    MachineParams,
+    case_machine_data,
+    load_dynamics,
+    nominal_params,
+)
 from spm_sim.events import Event, apply_event, event_record
-from spm_sim.exciters import make_exciter_bank
+from spm_sim.exciters import field_voltage_limits, make_exciter_bank
 from spm_sim.interface import machine_names
 from spm_sim.loads import LoadModel
-from spm_sim.machines import MachineBank
+from spm_sim.machines import MachineBank, MachineInit
 from spm_sim.measurement import MeasurementSet
 from spm_sim.network import NetworkState
 from spm_sim.paths import software_version
-from spm_sim.powerflow import run_power_flow
+from spm_sim.powerflow import PowerFlowResult, run_power_flow
 from spm_sim.scenario import Scenario, load_scenario
 from spm_sim.spm_model import WITH_EXCITERS, ExciterGroup, SPMModel
 from spm_sim.trajectory import RunMetadata, Trajectory, TrajectoryRecorder
@@ -113,6 +120,28 @@ def _make_exciter_groups(data, sc: Scenario) -> list[ExciterGroup]:
     return groups
 
 
+def initial_machines(case: Case, dyn: MachineData, pf: PowerFlowResult, machine_model: str
+                     ) -> tuple[MachineBank, MachineInit]:
+    """The machines and their initial state at the power flow's operating point."""
+    rows = case.bus_rows(dyn.bus)
+    machines = MachineBank(dyn, rows, classical=machine_model == "classical")
+    s_gen = pf.pg[dyn.gen_rows] + 1j * pf.qg[dyn.gen_rows]
+    return machines, machines.initialize(pf.v[rows], s_gen)
+
+
+@cache
+def unit_field_limits(case: str, dynamics: str, machine_model: str
+                      ) -> tuple[tuple[float, float], ...]:
+    """Each unit's (floor, ceiling) of its field voltage (spm_sim.exciters
+    field_voltage_limits) at the case's operating point; (nan, nan) without an exciter.
+    A unit's own data: its controller may use them (aec_node.controllers)."""
+    c = load_case(resolve_case_dir(case))
+    dyn = case_machine_data(case, dynamics)
+    _, init = initial_machines(c, dyn, run_power_flow(c), machine_model)
+    return tuple(field_voltage_limits(dyn.exciter[j], dyn.exciter_params[j], float(init.efd[j]))
+                 for j in range(len(dyn)))
+
+
 class Simulator:
     """One scenario's DAE, advanced one control period at a time."""
 
@@ -128,12 +157,8 @@ class Simulator:
         self.bus_numbers = case.bus_numbers
         self.machine_buses = dyn.bus.copy()
         bus_rows = case.bus_rows(dyn.bus)
-        classical = sc.machine_model == "classical"
-        self.machines = MachineBank(dyn, bus_rows, classical=classical)
-
+        self.machines, init = initial_machines(case, dyn, pf, sc.machine_model)
         v = pf.v
-        s_gen = pf.pg[dyn.gen_rows] + 1j * pf.qg[dyn.gen_rows]
-        init = self.machines.initialize(v[bus_rows], s_gen)
         self.loads = LoadModel.from_spec(sc.load_model, pf.pd, pf.qd, pf.vm)
         self.net = NetworkState(case)
         self.net.load_shunt = self.loads.shunt()

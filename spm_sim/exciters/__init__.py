@@ -53,12 +53,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
+import numpy as np
+from scipy.optimize import brentq
+
 from .ac4c import AC4C_DEFAULTS, AC4CBank
 from .common import ExciterBankBase, ExciterInitError, Saturation
 from .dc1c import DC1C_DEFAULTS, DC1CBank
 
 __all__ = ["AC4C_DEFAULTS", "DC1C_DEFAULTS", "AC4CBank", "DC1CBank", "ExciterBank",
-           "ExciterBankBase", "ExciterInitError", "Saturation", "make_exciter_bank"]
+           "ExciterBankBase", "ExciterInitError", "Saturation", "field_voltage_limits",
+           "make_exciter_bank"]
 
 ExciterBank = DC1CBank | AC4CBank
 BANKS: dict[str, type[ExciterBank]] = {"DC1C": DC1CBank, "AC4C": AC4CBank}
@@ -72,3 +76,33 @@ def make_exciter_bank(kind: str, params_list: Sequence[Mapping[str, float]],
     except KeyError:
         raise ValueError(f"unknown exciter kind {kind!r}; known: {sorted(BANKS)}") from None
     return cls(params_list, **options)
+
+
+def field_voltage_limits(kind: str, params: Mapping[str, float], efd0: float
+                         ) -> tuple[float, float]:
+    """(floor, ceiling) of the field voltage E_FD the unit's exciter can give in steady
+    state, with the unit at E_FD0 before the disturbance; (nan, nan) for a unit without an
+    exciter ("none").
+
+    AC4C: the regulator's output limits (V_RMIN, V_RMAX): E_FD is that output, limited to
+    [V_RMIN, V_RMAX - K_C I_FD]; with K_C > 0 the ceiling is lower by K_C I_FD (the bound
+    returned is then the larger V_RMAX). DC1C: the ceiling is the E_FD at which the exciter in
+    steady state needs V_R = V_RMAX, E (K_E + S_E(E)) = V_RMAX, with K_E as the bank computes
+    it at E_FD0; the floor is E_FDMIN where given, else 0 (no reversed field in steady state).
+    """
+    if kind == "none":
+        return float("nan"), float("nan")
+    bank = make_exciter_bank(kind, [params])
+    p = {k: float(v[0]) for k, v in bank.params.items()}
+    if isinstance(bank, AC4CBank):
+        return p["V_RMIN"], p["V_RMAX"]
+    bank.initialize(np.array([efd0]), np.array([1.0]))
+    k_e = float(bank.ke[0])
+
+    def excess(e: float) -> float:
+        return e * (k_e + float(bank.sat.se(np.array([e]))[0])) - p["V_RMAX"]
+    floor = p["E_FDMIN"] if np.isfinite(p["E_FDMIN"]) else 0.0
+    high = max(2.0 * efd0, 2.0)
+    while excess(high) < 0.0 and high < 1e3:  # no saturation: K_E alone bounds E_FD
+        high *= 2.0
+    return floor, float(brentq(excess, max(efd0, 1e-6), high))
