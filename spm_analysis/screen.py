@@ -36,7 +36,13 @@ from spm_analysis.screen_engine import EngineError, EngineReport, run_tasks
 from spm_analysis.screen_report import write_report
 from spm_analysis.screen_store import ResultStore, StoreError
 from spm_analysis.screen_task import ScreenOptions, ScreenTask
-from spm_sim.contingencies import GENERATED_SETS, ContingencyError, ContingencySet, contingency_set
+from spm_sim.contingencies import (
+    GENERATED_SETS,
+    SPLIT_SEED,
+    ContingencyError,
+    ContingencySet,
+    contingency_set,
+)
 from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
 from spm_sim.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario
@@ -76,6 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only these contingency ids (repeatable)")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="only the first N contingencies of the set")
+    p.add_argument("--split", choices=("train", "test"), default=None,
+                   help="only the training or the test half of the set (a split fixed by "
+                        "--split-seed: tune on one, judge on the other)")
+    p.add_argument("--split-seed", type=int, default=SPLIT_SEED, metavar="N",
+                   help=f"the split's seed (default {SPLIT_SEED})")
     p.add_argument("--t-start", type=float, default=DEFAULTS.t_start, metavar="S",
                    help=f"disturbance time, s (default {DEFAULTS.t_start:g})")
     p.add_argument("--t-clear", type=float, default=DEFAULTS.t_clear, metavar="S",
@@ -132,6 +143,8 @@ def plan_tasks(args: argparse.Namespace) -> tuple[list[ScreenTask], ContingencyS
     base = load_scenario(args.scenario)
     Simulator(base)  # the base case must initialize (power flow, machines)
     contingencies = contingency_set(args.contingency_set, base)
+    if args.split:
+        contingencies = contingencies.split(args.split, args.split_seed)
     if args.only:
         contingencies = contingencies.select(args.only)
     if args.limit is not None:

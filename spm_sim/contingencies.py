@@ -34,6 +34,7 @@ set is built, so a bad file or an unknown bus fails before any simulation starts
 
 from __future__ import annotations
 
+import hashlib
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -48,6 +49,9 @@ from spm_sim.case import Case, load_case, resolve_case_dir
 from spm_sim.scenario import Scenario, ScenarioError
 
 LOAD_STEP_FRACTION = 0.2  # load-steps: the share of a bus's load that is dropped
+# The seed of the training/test split of a set (ContingencySet.split) that settings are tuned
+# on and judged on (docs/screening.md, "Tuning on one part, judging on the other").
+SPLIT_SEED = 30
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.:-]+$")
 CONTINGENCY_KEYS = {"id", "description", "start", "clear"}
 
@@ -100,6 +104,18 @@ class ContingencySet:
     def __len__(self) -> int:
         return len(self.contingencies)
 
+    def split(self, part: str, seed: int = SPLIT_SEED, share: float = 0.5) -> ContingencySet:
+        """The training or test part (part "train" | "test") of a split fixed by the seed:
+        a contingency is in the training part when the hash of "seed:id" falls below the
+        share, so the split of an id does not depend on the rest of the set."""
+        if part not in ("train", "test"):
+            raise ContingencyError(f"split part must be 'train' or 'test', got {part!r}")
+        if not 0.0 < share < 1.0:
+            raise ContingencyError(f"split share must be in (0, 1), got {share}")
+        train = [c for c in self.contingencies if _unit_hash(f"{seed}:{c.id}") < share]
+        kept = train if part == "train" else [c for c in self.contingencies if c not in train]
+        return ContingencySet(f"{self.name} ({part}, seed {seed})", kept, self.skipped)
+
     def select(self, ids: Iterable[str]) -> ContingencySet:
         """The contingencies with these ids, in the given order (unknown ids: an error)."""
         by_id = {c.id: c for c in self.contingencies}
@@ -112,6 +128,11 @@ class ContingencySet:
 
 
 # ----------------------------------------------------------------------------- generated
+def _unit_hash(text: str) -> float:
+    """A number in [0, 1) from the text's SHA-256: the same on every machine and run."""
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "big") / 2.0 ** 64
+
+
 def bus_faults(case: Case) -> ContingencySet:
     return ContingencySet("bus-faults", [
         Contingency(id=f"bus_fault:{b}", kind="bus-faults",

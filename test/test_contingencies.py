@@ -121,3 +121,17 @@ def test_an_unknown_set_or_id_is_refused(base, tmp_path):
         contingency_set(str(tmp_path / "none.yaml"), base)
     with pytest.raises(ContingencyError, match="no contingency 'bus_fault:999'"):
         contingency_set("bus-faults", base).select(["bus_fault:999"])
+
+
+def test_the_split_is_fixed_by_its_seed_and_each_ids_side_by_the_id_alone(base):
+    s = contingency_set("n-1", base)
+    train, test = s.split("train"), s.split("test")
+    ids = {c.id for c in s.contingencies}
+    tr, te = {c.id for c in train.contingencies}, {c.id for c in test.contingencies}
+    assert tr | te == ids and not tr & te
+    assert 0.35 < len(tr) / len(ids) < 0.65
+    part = s.select(sorted(ids)[:40])  # a subset splits as the whole set does
+    assert {c.id for c in part.split("train").contingencies} == tr & set(sorted(ids)[:40])
+    assert {c.id for c in s.split("train", seed=31).contingencies} != tr
+    with pytest.raises(ContingencyError, match="'train' or 'test'"):
+        s.split("validation")
