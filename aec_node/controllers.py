@@ -35,7 +35,8 @@ def local_machine_params(scenario: Scenario, machine: MachineId) -> LocalMachine
     data = case_machine_data(scenario.case, scenario.dynamics)
     machine.check(len(data))
     e_fd_min, e_fd_max = unit_field_limits(scenario.case, scenario.dynamics,
-                                           scenario.machine_model)[machine.position]
+                                           scenario.machine_model,
+                                           scenario.load_scale)[machine.position]
     return replace(LocalMachineParams.from_object(
         nominal_params(data, machine.position, scenario.machine_model)),
         e_fd_min=e_fd_min, e_fd_max=e_fd_max)

@@ -103,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
                    f"{DEFAULTS.cct_bracket[0]:g} {DEFAULTS.cct_bracket[1]:g})")
     p.add_argument("--cct-tol", type=float, default=DEFAULTS.cct_tol, metavar="S",
                    help=f"bisection tolerance, s (default {DEFAULTS.cct_tol:g})")
+    p.add_argument("--load-scale", type=float, default=None, metavar="X",
+                   help="the scenario at another loading: every load and dispatch times X, "
+                        "the power flow solved again (scenario key load_scale)")
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: the report from the results stored in OUT")
     p.add_argument("--write-scenarios", action="store_true",
@@ -141,6 +144,8 @@ def plan_tasks(args: argparse.Namespace) -> tuple[list[ScreenTask], ContingencyS
     """Every input checked before anything runs (ValueError naming what is wrong)."""
     options = options_from(args)
     base = load_scenario(args.scenario)
+    if args.load_scale is not None:
+        base = base.with_(load_scale=args.load_scale)
     Simulator(base)  # the base case must initialize (power flow, machines)
     contingencies = contingency_set(args.contingency_set, base)
     if args.split:

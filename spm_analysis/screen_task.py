@@ -175,8 +175,9 @@ def code_digest(controller: str = "aec") -> str:
 def scenario_identity(sc: Scenario) -> dict[str, Any]:
     """The base scenario as far as a screen uses it (its own events, name and horizon are
     replaced by the contingency's), with the content of its case and dynamics files."""
-    fields = {k: getattr(sc, k) for k in ("machine_model", "exciter_input", "load_model", "h",
-                                          "dt_control", "solver", "measurement")}
+    fields = {k: getattr(sc, k) for k in ("machine_model", "exciter_input", "load_model",
+                                          "load_scale", "h", "dt_control", "solver",
+                                          "measurement")}
     fields["controllers"] = {str(k): v for k, v in sc.controllers.items()
                              if k in ("settings",)}
     fields["missing_command"] = sc.runtime.get("missing_command", "hold")

@@ -96,6 +96,16 @@ class Case:
         t = self.branch["T_BUS"].astype(int)
         return np.flatnonzero(((f == bus_a) & (t == bus_b)) | ((f == bus_b) & (t == bus_a)))
 
+    def with_load_scale(self, scale: float) -> Case:
+        """A copy with every bus's load (PD, QD) and every unit's dispatch (PG) times scale:
+        the same grid at another loading (its power flow to be solved again; the slack unit
+        takes the change in losses)."""
+        out = self.copy()
+        for col in ("PD", "QD"):
+            out.bus[col] = out.bus[col] * scale
+        out.gen["PG"] = out.gen["PG"] * scale
+        return out
+
     def copy(self) -> Case:
         return Case(self.name, self.base_mva, {k: v.copy() for k, v in self.bus.items()},
                     {k: v.copy() for k, v in self.gen.items()},

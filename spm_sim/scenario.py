@@ -8,6 +8,8 @@ Schema (docs/design.md), every error names the file, the key and what is expecte
   exciter_input: avr_summing | direct_efd | controller_es | none   (spm_sim.spm_model;
                                  default avr_summing)
   load_model: {kind: impedance} | {kind: zip, p_z, p_i, p_p, q_z, q_i, q_p, [v_low]}
+  load_scale: float > 0          every load and every unit's dispatch times it, the power flow
+                                 solved again (default 1: the case as it is)
   h: float > 0                   integration step, s
   dt_control: float              controller period, s, an integer multiple of h
   t_end: float > 0               horizon, s (a multiple of dt_control)
@@ -40,7 +42,8 @@ from spm_sim.spm_model import EXCITER_INPUTS
 
 MACHINE_MODELS = ("two_axis", "classical")
 CONTROLLER_KINDS = ("aec", "rnc", "none")
-TOP_KEYS = {"name", "case", "dynamics", "machine_model", "exciter_input", "load_model", "h",
+TOP_KEYS = {"name", "case", "dynamics", "machine_model", "exciter_input", "load_model",
+            "load_scale", "h",
             "dt_control", "t_end", "controllers", "events", "solver", "runtime", "description",
             "measurement"}
 REQUIRED_KEYS = ("name", "case", "dynamics", "h", "dt_control", "t_end")
@@ -64,6 +67,7 @@ class Scenario:
     machine_model: str = "two_axis"
     exciter_input: str = "avr_summing"
     load_model: dict = field(default_factory=lambda: {"kind": "impedance"})
+    load_scale: float = 1.0
     h: float = 0.01
     dt_control: float = 0.01
     t_end: float = 10.0
@@ -179,6 +183,7 @@ def validate_scenario(doc: object, src: Path) -> Scenario:
     machine_model = choice("machine_model", MACHINE_MODELS, "two_axis")
     exciter_input = choice("exciter_input", EXCITER_INPUTS, "avr_summing")
     load_model = _load_model(src, doc.get("load_model", {"kind": "impedance"}))
+    load_scale = _number(src, "load_scale", doc.get("load_scale", 1.0))
     h = _number(src, "h", doc["h"])
     dt = _number(src, "dt_control", doc["dt_control"])
     t_end = _number(src, "t_end", doc["t_end"])
@@ -205,7 +210,8 @@ def validate_scenario(doc: object, src: Path) -> Scenario:
         raise _err(src, "measurement", str(exc)) from exc
     return Scenario(name=doc["name"], case=case_name, dynamics=dyn_name,
                     machine_model=machine_model, exciter_input=exciter_input,
-                    load_model=load_model, h=h, dt_control=dt, t_end=t_end,
+                    load_model=load_model, load_scale=load_scale, h=h, dt_control=dt,
+                    t_end=t_end,
                     controllers=controllers, events=events, solver=dict(solver),
                     runtime=runtime, measurement=measurement,
                     description=str(doc.get("description", "")), source=src)

@@ -129,13 +129,19 @@ def initial_machines(case: Case, dyn: MachineData, pf: PowerFlowResult, machine_
     return machines, machines.initialize(pf.v[rows], s_gen)
 
 
+def scenario_case(case: str, load_scale: float = 1.0) -> Case:
+    """The scenario's case at its loading (Case.with_load_scale)."""
+    c = load_case(resolve_case_dir(case))
+    return c if load_scale == 1.0 else c.with_load_scale(load_scale)
+
+
 @cache
-def unit_field_limits(case: str, dynamics: str, machine_model: str
+def unit_field_limits(case: str, dynamics: str, machine_model: str, load_scale: float = 1.0
                       ) -> tuple[tuple[float, float], ...]:
     """Each unit's (floor, ceiling) of its field voltage (spm_sim.exciters
     field_voltage_limits) at the case's operating point; (nan, nan) without an exciter.
     A unit's own data: its controller may use them (aec_node.controllers)."""
-    c = load_case(resolve_case_dir(case))
+    c = scenario_case(case, load_scale)
     dyn = case_machine_data(case, dynamics)
     _, init = initial_machines(c, dyn, run_power_flow(c), machine_model)
     return tuple(field_voltage_limits(dyn.exciter[j], dyn.exciter_params[j], float(init.efd[j]))
@@ -149,7 +155,7 @@ class Simulator:
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)
         self.scenario = sc = scenario
-        self.case = load_case(resolve_case_dir(sc.case))
+        self.case = scenario_case(sc.case, sc.load_scale)
         self.dyn = load_dynamics(sc.dynamics, self.case)
         self.pf = run_power_flow(self.case)
         case, pf, dyn = self.case, self.pf, self.dyn

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from spm_sim.scenario import ScenarioError, load_scenario, scenario_dir
-from spm_sim.simulator import run
+from spm_sim.simulator import Simulator, run
 from spm_sim.units import OMEGA_S
 
 log = logging.getLogger(__name__)
@@ -126,3 +126,19 @@ def test_a_scenario_copy_is_the_same_scenario():
         for field in dataclasses.fields(sc):
             if field.name != "source":
                 assert getattr(copy, field.name) == getattr(sc, field.name), (name, field.name)
+
+
+def test_load_scale_scales_every_load_and_dispatch_and_starts_in_equilibrium():
+    base = load_scenario("s2_fault_bus1")
+    with pytest.raises(ScenarioError, match="load_scale"):
+        base.with_(load_scale=0.0)
+    ref = Simulator(base)
+    heavy = Simulator(base.with_(load_scale=1.2))
+    assert heavy.case.bus["PD"] == pytest.approx(1.2 * ref.case.bus["PD"])
+    assert heavy.case.gen["PG"] == pytest.approx(1.2 * ref.case.gen["PG"])
+    # the power flow is solved again: the slack unit takes the losses' change, the machines
+    # start at rest at the new point
+    assert heavy.initial_mismatch < 1e-9
+    losses = {s: float(np.sum(s.pf.pg) - np.sum(s.case.bus["PD"]) / 100.0) for s in (ref, heavy)}
+    assert losses[heavy] > losses[ref] > 0
+    assert base.with_(load_scale=1.0).to_document() == base.to_document()
