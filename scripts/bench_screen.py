@@ -5,6 +5,7 @@ Usage (from the product's venv):
     .venv/bin/python scripts/bench_screen.py                  # all parts, about 6 minutes
     .venv/bin/python scripts/bench_screen.py --skip-andes --tasks 8
     .venv/bin/python scripts/bench_screen.py --results docs/screening/n-1/results
+    .venv/bin/python scripts/bench_screen.py --json figures.json   # for scripts/perf_report.py
 
 1. Offline speed: one contingency (default n-1:89-92:1: a fault at bus 89 cleared after
    100 ms by tripping 89-92) to 10 s, h = 10 ms, in the offline closed loop with the IEEE
@@ -97,27 +98,37 @@ def andes_speed(task: ScreenTask) -> dict[str, float]:
 
 
 def engine(tasks: list[ScreenTask]) -> dict[str, Any]:
+    """Serial, then a LocalCluster of 1 and of 2 workers. Dask's overhead per task is
+    measured inside the 1-worker run, so that the machine's drift between runs does not enter
+    it: (the run's wall time - the sum of the tasks' own wall times) / tasks; the workers'
+    first tasks (a new process's imports and caches) are reported apart."""
+    from distributed import Client, LocalCluster
+
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         serial = run_tasks(tasks, ResultStore(Path(tmp) / "serial"), workers=0)
         out["serial_wall_s"] = serial.wall_s
         out["task_cpu_mean_s"] = serial.task_cpu_s / len(tasks)
-        rows = ResultStore(Path(tmp) / "serial").read_rows()
-        out["task_wall_mean_s"] = statistics.fmean(r["wall_s"] for r in rows)
         for n in (1, 2):
-            from distributed import Client, LocalCluster
             t0 = time.perf_counter()
             with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                               host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster, \
                     Client(cluster):
                 started = time.perf_counter() - t0
-                report = run_tasks(tasks, ResultStore(Path(tmp) / f"dask{n}"),
-                                   scheduler=cluster.scheduler_address)
+                store = ResultStore(Path(tmp) / f"dask{n}")
+                report = run_tasks(tasks, store, scheduler=cluster.scheduler_address)
+            rows = sorted(store.read_rows(), key=lambda r: r["finished_unix"])
             out[f"dask{n}_start_s"] = started
             out[f"dask{n}_wall_s"] = report.wall_s
+            out[f"dask{n}_task_wall_s"] = sum(r["wall_s"] for r in rows)
+            first = {}
+            for r in rows:
+                first.setdefault(r["worker"], r["wall_s"])
+            out[f"dask{n}_first_task_s"] = statistics.fmean(first.values())
+            out[f"dask{n}_task_wall_median_s"] = statistics.median(r["wall_s"] for r in rows)
     n = len(tasks)
-    out["overhead_per_task_s"] = (out["dask1_wall_s"] - out["serial_wall_s"]) / n
-    out["overhead_pct"] = 100 * out["overhead_per_task_s"] / out["task_wall_mean_s"]
+    out["overhead_per_task_s"] = (out["dask1_wall_s"] - out["dask1_task_wall_s"]) / n
+    out["overhead_pct"] = 100 * out["overhead_per_task_s"] / (out["dask1_task_wall_s"] / n)
     out["speedup_2_over_1"] = out["dask1_wall_s"] / out["dask2_wall_s"]
     return out
 
@@ -142,7 +153,8 @@ def main() -> int:
     p.add_argument("--skip-engine", action="store_true")
     p.add_argument("--results", type=Path, default=None,
                    help="a screen's results directory, for the 64-core projection")
-    p.add_argument("--json", action="store_true", help="print the figures as JSON too")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE",
+                   help="also write the figures as JSON to FILE")
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
     base = load_scenario(args.scenario)
@@ -171,13 +183,14 @@ def main() -> int:
                  for k in ("none", "aec")][: args.tasks]
         e = engine(tasks)
         figures["engine"] = e
-        print(f"Engine, {len(tasks)} tasks (mean task {e['task_wall_mean_s']:.2f} s wall, "
-              f"{e['task_cpu_mean_s']:.2f} s CPU):")
+        print(f"Engine, {len(tasks)} tasks ({e['task_cpu_mean_s']:.2f} s CPU each, serial):")
         print(f"  serial {e['serial_wall_s']:.1f} s; LocalCluster 1 worker "
               f"{e['dask1_wall_s']:.1f} s (start {e['dask1_start_s']:.1f} s), 2 workers "
               f"{e['dask2_wall_s']:.1f} s (start {e['dask2_start_s']:.1f} s)")
-        print(f"  overhead per task {e['overhead_per_task_s'] * 1e3:.0f} ms "
-              f"({e['overhead_pct']:.1f} % of a task); 2 workers x "
+        print(f"  Dask's overhead per task {e['overhead_per_task_s'] * 1e3:.0f} ms "
+              f"({e['overhead_pct']:.1f} % of a task, inside the 1-worker run); a worker's "
+              f"first task {e['dask1_first_task_s']:.2f} s against the median "
+              f"{e['dask1_task_wall_median_s']:.2f} s; 2 workers x "
               f"{e['speedup_2_over_1']:.2f} over 1")
     if args.results is not None:
         overhead = figures.get("engine", {}).get("overhead_per_task_s", 0.0)
@@ -188,7 +201,7 @@ def main() -> int:
               f" on {CORES_PROJECTED} cores about {pr['projected_wall_s']:.0f} s wall "
               f"(no task shorter than the longest, {pr['longest_task_s']:.0f} s)")
     if args.json:
-        print(json.dumps(figures, indent=1))
+        args.json.write_text(json.dumps(figures, indent=1))
     return 0
 
 

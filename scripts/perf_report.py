@@ -15,6 +15,8 @@ docs/performance.md and the README's handful of figures (the rest of both files 
 - ``scripts/bench_estimators.py``: an AEC update per E'_q source;
 - ``scripts/bench_transport.py``: the lockstep exchange alone, rclpy against plain UDP
   (8 peer processes; 54 with ``--processes``);
+- ``scripts/bench_screen.py``: the screen's offline run against ANDES on one contingency, Dask's
+  overhead per task and 2 workers against 1;
 - ``scripts/bench_runtime.py``: whole launched runs of S2 with the AEC on all 54 machines,
   interleaved: composed (one process) against its DDS transport and with recording; with
   ``--processes`` also 54 controller processes against the wait-set loop and with recording.
@@ -175,6 +177,37 @@ def runtime_rows(tmp: Path, configs: list[str], t_end: str, repeat: str,
     ]
 
 
+def screen_rows(tmp: Path, andes: bool) -> list[Row]:
+    options = ["--tasks", "12", *([] if andes else ["--skip-andes"])]
+    f = run_bench("bench_screen.py", options, tmp / "screen.json")
+    cmd = command("bench_screen.py", options)
+    what = f"screen's offline run, IEEE exciters ({f['contingency'] if f else 'n-1'}, 10 s)"
+    if not f:
+        return [(what, "failed", "", "", cmd)]
+    off, eng = f["offline"], f["engine"]
+    rows: list[Row] = []
+    none = off["none"]["per_cpu_s"]
+    if "andes" in f:
+        ratio = none / f["andes"]["per_cpu_s"]
+        rows.append((what, f"{none:.2f} simulated s per CPU s",
+                     f"ANDES 2.0, same contingency and h: {f['andes']['per_cpu_s']:.2f} "
+                     f"(x {ratio:.2f})", f"≥ 5 x ANDES: {'met' if ratio >= 5 else 'missed'}",
+                     cmd))
+    else:
+        rows.append((what, f"{none:.2f} simulated s per CPU s", "ANDES not run", "", cmd))
+    rows.append(("screen's offline run, AEC / RNC (same contingency)",
+                 f"{off['aec']['per_cpu_s']:.2f} / {off['rnc']['per_cpu_s']:.2f} simulated s "
+                 "per CPU s", f"IEEE exciters {none:.2f}", "", cmd))
+    rows.append(("Dask's overhead per screening task (12 tasks, LocalCluster of 1 worker)",
+                 f"{eng['overhead_per_task_s'] * 1e3:.0f} ms ({eng['overhead_pct']:.1f} % of a "
+                 "task)", f"the tasks' own {eng['dask1_task_wall_s'] / 12:.2f} s each",
+                 f"≤ 2 %: {'met' if eng['overhead_pct'] <= 2 else 'missed'}", cmd))
+    rows.append(("screen on 2 workers against 1", f"x {eng['speedup_2_over_1']:.2f}",
+                 f"1 worker {eng['dask1_wall_s']:.1f} s, 2 workers {eng['dask2_wall_s']:.1f} s",
+                 f"≥ 1.8: {'met' if eng['speedup_2_over_1'] >= 1.8 else 'missed'}", cmd))
+    return rows
+
+
 def table(rows: list[Row], processes: bool) -> str:
     load = os.getloadavg()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
@@ -206,6 +239,7 @@ def main() -> int:
         rows += runtime_rows(tmp, ["composed", "composed-dds", "composed+rec"], "3", "3",
                              {"composed": "main", "composed-dds": "peer",
                               "composed+rec": "rec"})
+        rows += screen_rows(tmp, not args.no_andes)
         if args.processes:
             rows += runtime_rows(tmp, ["new", "waitset-loop", "new+rec"], "3", "3",
                                  {"new": "main", "waitset-loop": "peer", "new+rec": "rec"})
