@@ -150,6 +150,7 @@ def lemma1_residual(zeta: float, mu: float) -> float:
 
 class AdaptiveExcitationController(LocalController):
     kind = "aec"
+    state_label = "theta_hat"
 
     def __init__(self, params: LocalMachineParams, settings: ControllerSettings,
                  dt: float) -> None:
@@ -196,6 +197,13 @@ class AdaptiveExcitationController(LocalController):
     @theta_hat.setter
     def theta_hat(self, value: Any) -> None:
         self._theta = as_estimates(value)
+
+    def internal_state(self) -> np.ndarray:
+        """The adaptive estimates ϑ̂ (eig linearizes them)."""
+        return self.theta_hat
+
+    def set_internal_state(self, xi: Any) -> None:
+        self.theta_hat = xi
 
     def _on_equilibrium(self, eq: Equilibrium) -> None:
         self.alpha_d0 = alpha_d(eq.v_t, eq.delta_rel, eq.p_e, eq.q_e, self.params.x_d_p)

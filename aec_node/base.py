@@ -10,16 +10,24 @@ The sample handling shared by all kinds lives in :class:`LocalController`:
      cannot use, is rejected: counted in ``rejected_inputs``, the adaptive/internal state is not
      touched, and u is the last valid u (STATUS_HELD) or 0 (STATUS_ZERO);
   3. without an equilibrium u = 0 (STATUS_NOT_READY), unless it is captured from this sample;
-  4. otherwise the kind's control law gives u, limited to |u| <= u_max (STATUS_OK).
+  4. otherwise the kind's control law gives u, limited to |u| <= u_max (STATUS_OK); a law
+     that raises, returns nothing, or returns a value that is not a finite number is a
+     rejection like a bad input (counted, said, u held or zeroed): the run goes on.
 Status codes: spm_sim.interface (those of spm_msgs/ExcitationCommand).
+
+The protocol a plug-in kind implements is :class:`ControllerKind` (its docstring is the
+reference; docs/writing_a_controller.md the guide); aec_node.kinds finds and loads kinds.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Protocol
+
+import numpy as np
 
 from spm_sim.interface import STATUS_HELD, STATUS_NOT_READY, STATUS_OK, STATUS_ZERO
 from spm_sim.measurement import LocalMeasurement
@@ -168,6 +176,13 @@ class LocalController:
 
     kind: str = "base"
     needs_equilibrium: bool = True
+    # with exciter_input controller_es: E_fd = E_fd0 + u (True: the controller is the unit's
+    # excitation system) or the IEEE exciter stays, u at its summing junction (False)
+    replaces_exciter: ClassVar[bool] = True
+    # the dataclass of the kind's section of the parameters file (plug-in kinds; the
+    # built-in ones have aec_node.settings' groups)
+    settings_schema: ClassVar[type | None] = None
+    state_label: ClassVar[str] = ""  # name of the internal states (eig: "theta_hat1[7]")
 
     def __init__(self, params: LocalMachineParams, settings: ControllerSettings,
                  dt: float) -> None:
@@ -183,6 +198,7 @@ class LocalController:
         self._cache: tuple[int, float, int] | None = None
         self._last_reason: str | None = None
         self._last_step: int | None = None
+        self._said_raise = False
         self._equilibrium_samples: list[tuple[float, ...]] = []
         if settings.equilibrium.source == "given":
             self.capture_equilibrium(self._given_equilibrium_measurement())
@@ -263,9 +279,23 @@ class LocalController:
                     return 0.0, STATUS_NOT_READY
             else:
                 self.capture_equilibrium(m)
-        u = self._control(m, est)
+        try:
+            u = self._control(m, est)
+        except Exception as exc:  # a kind's law failing is a rejected sample, not a crash
+            if not self._said_raise:  # the traceback once, the rejections as any other
+                self._said_raise = True
+                LOG.warning("%s machine %d step %d: the control law raised", self.kind,
+                            m.machine_index, m.step, exc_info=True)
+            return self._reject(m, f"control law raised {type(exc).__name__}: {exc}")
+        if u is None:
+            return self._reject(m, "control law returned nothing")
+        try:
+            u = float(u)
+        except (TypeError, ValueError):
+            return self._reject(m, f"control law returned {type(u).__name__}, not a number")
         if not math.isfinite(u):  # e.g. the RNC's I_q at a bolted fault on its own terminal
             return self._reject(m, f"control law undefined at v_t={m.v_t:g}")
+        u = limit_output(u, self.output_limit)
         self._last_valid_u = u
         self._source.input_applied(u)
         return u, STATUS_OK
@@ -290,6 +320,22 @@ class LocalController:
         raise NotImplementedError
 
     @property
+    def output_limit(self) -> float:
+        """|u| limit the base class applies after the law (0: none; the built-in laws limit
+        their own output)."""
+        return 0.0
+
+    def internal_state(self) -> np.ndarray:
+        """The state the law carries from one sample to the next (eig linearizes it; empty
+        for a static law)."""
+        return np.zeros(0)
+
+    def set_internal_state(self, xi: Sequence[float]) -> None:
+        """Set what internal_state gives (eig evaluates the law at perturbed states)."""
+        if len(xi):
+            raise ValueError(f"{self.kind}: has no internal state to set")
+
+    @property
     def estimator_state(self) -> int:
         """ControllerStatus.ESTIMATOR_* of the E'_q source (0: a source without a filter)."""
         return self._source.state
@@ -306,6 +352,90 @@ class NoController(LocalController):
 
     kind = "none"
     needs_equilibrium = False
+    replaces_exciter = False
 
     def _control(self, m: LocalMeasurement, est: TransientVoltages) -> float:
         return 0.0
+
+
+class ControllerKind(LocalController):
+    """The protocol of a controller kind: subclass it, register it (aec_node.kinds).
+
+    Class attributes:
+      kind              the name (equal to the entry point's name; the status messages and
+                        the recording carry it)
+      settings_schema   a dataclass with a default for every field and a field ``u_max``
+                        (pu, 0 = no limit): the kind's section of the parameters file, under
+                        its name (``pss: {k: 20.0}`` or ``pss.k``); unknown keys are refused;
+                        a ``__post_init__`` may refuse bad values (ValueError)
+      replaces_exciter  with exciter_input controller_es: True, E_fd = E_fd0 + u (the
+                        controller is the unit's excitation system, like aec and rnc); False,
+                        the IEEE exciter stays and u enters at its summing junction (like a
+                        power-system stabilizer). avr_summing and direct_efd do not ask.
+      needs_equilibrium True (default): no u (0, STATUS_NOT_READY) before the equilibrium
+      state_label       name of the internal states in eig's output
+
+    What it receives: ``self.params`` (LocalMachineParams: its own machine's nominal
+    parameters, system base, NaN where not given; ``params.require(...)`` for a clear
+    error), ``self.section`` (its settings_schema instance), ``self.settings`` (all of them:
+    estimator, guard, equilibrium), ``self.dt`` (the sampling period, s); in
+    ``on_equilibrium(eq)`` the equilibrium (Equilibrium: V_t, δ̃, V_d, V_q, P_e, Q_e, E'_q,
+    E'_d, I_d, I_q); in ``control(m, est)`` each new local sample (LocalMeasurement: t,
+    step, V_t, δ̃, ω, P_e, Q_e, E'_q, E_fd of its own machine) and the E'_q source's estimate
+    (TransientVoltages: E'_q, E'_d, I_d, I_q).
+
+    What it returns: ``control`` returns u (pu, float), before the output limit. The status
+    is the base class's: STATUS_OK for a u it used, STATUS_HELD/ZERO for a rejection,
+    STATUS_NOT_READY before the equilibrium.
+
+    What the base class does for it: answers a repeated step from its cache (state
+    untouched); rejects non-finite or out-of-range samples (settings.guard) and samples the
+    E'_q source cannot use; makes the E'_q estimate (settings.estimator); captures or
+    averages the equilibrium; turns a law that raises, returns None or a non-finite value
+    into a counted rejection (``rejected_inputs``) with u held or zeroed
+    (guard.on_reject); limits |u| to ``section.u_max``; gives the plant the same limit.
+
+    Diagnostics (optional): ``diagnostics()`` returns the base's dict updated with the
+    kind's own entries; the recording's ControllerStatus carries ``estimates`` (a list of
+    floats: its internal states, say), ``e_q_tilde`` and ``lyapunov_w`` when present, and
+    always the kind, the step and the rejected count. Internal state (optional, for eig):
+    ``internal_state()`` / ``set_internal_state(xi)``, linearized like the AEC's estimates.
+
+    What it must not do: read any other machine's data. It gets none: a controller is built
+    from its own machine's parameters (aec_node.controllers.local_machine_params) and fed its
+    own machine's samples only, offline (ControllerBank) and over ROS, where each node
+    subscribes to its own /machine_NN topics only (the graph test checks it on the live
+    system); nor may it open files, sockets or topics to get them, which no check can stop
+    in Python: the protocol forbids it and a kind that does is not local.
+    """
+
+    kind = "plugin"
+
+    def __init__(self, params: LocalMachineParams, settings: ControllerSettings,
+                 dt: float) -> None:
+        self.params = params
+        self.settings = settings
+        self.dt = float(dt)
+        self.section = settings.section(self.kind)
+        self.setup()
+        super().__init__(params, settings, dt)
+
+    def setup(self) -> None:
+        """Derived constants and the initial state, once (self.params, section, dt set)."""
+
+    def on_equilibrium(self, eq: Equilibrium) -> None:
+        """The equilibrium is known (captured, averaged or given): derived quantities."""
+
+    def control(self, m: LocalMeasurement, est: TransientVoltages) -> float:
+        """u for a new valid sample, before the limit; advance the internal state here."""
+        raise NotImplementedError(f"{type(self).__name__}.control")
+
+    @property
+    def output_limit(self) -> float:
+        return float(self.section.u_max)
+
+    def _on_equilibrium(self, eq: Equilibrium) -> None:
+        self.on_equilibrium(eq)
+
+    def _control(self, m: LocalMeasurement, est: TransientVoltages) -> float:
+        return self.control(m, est)

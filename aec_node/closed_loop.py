@@ -23,6 +23,7 @@ import numpy as np
 
 from aec_node.base import LocalController, LocalMachineParams
 from aec_node.controllers import local_machine_params, make_controller
+from aec_node.kinds import kind_label, plant_scenario
 from aec_node.settings import ControllerSettings, read_parameters_file, settings_for_node
 from spm_sim.dynamics import case_machine_data
 from spm_sim.interface import MachineId
@@ -88,8 +89,7 @@ class ControllerBank:
     @property
     def label(self) -> str:
         """The controller kind of every machine, or "mixed"."""
-        kinds = {c.kind for c in self.controllers}
-        return kinds.pop() if len(kinds) == 1 else "mixed"
+        return kind_label([c.kind for c in self.controllers])
 
     def __call__(self, meas: MeasurementSet) -> np.ndarray:
         """meas: the plant's true values; with sensors, turned into the published sample."""
@@ -120,8 +120,10 @@ def _machine_count(scenario: Scenario) -> int:
 def run_closed_loop(scenario: Scenario, settings: Settings = None,
                     kinds: Sequence[str] | None = None) -> Trajectory:
     """The scenario with a controller per machine (see ControllerBank.build), offline; kinds
-    (position order) replace the scenario's, for the plant too."""
+    (position order) replace the scenario's, for the plant too (which also learns each kind's
+    role: aec_node.kinds.plant_scenario)."""
     if kinds:
         scenario = scenario.with_controller_kinds(kinds)
+    scenario = plant_scenario(scenario)
     bank = ControllerBank.build(scenario, settings)
     return run(scenario, bank, bank.label)

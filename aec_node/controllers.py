@@ -2,6 +2,8 @@
 own data (the local-information property: nothing of any other machine goes in).
 
     ctrl = make_controller(kind, local_machine_params(scenario, j), settings, dt)
+
+The kinds (aec, rnc, none and the installed packages') come from aec_node.kinds.
 """
 
 from __future__ import annotations
@@ -13,16 +15,9 @@ from spm_sim.dynamics import case_machine_data, nominal_params
 from spm_sim.interface import MachineId
 from spm_sim.scenario import Scenario
 
-from .aec import AdaptiveExcitationController
-from .base import LocalController, LocalMachineParams, NoController
-from .rnc import FeedbackLinearizingController
-from .settings import ControllerSettings, settings_from_dict
-
-CONTROLLER_CLASSES: dict[str, type[LocalController]] = {
-    "aec": AdaptiveExcitationController,
-    "rnc": FeedbackLinearizingController,
-    "none": NoController,
-}
+from . import kinds
+from .base import LocalController, LocalMachineParams
+from .settings import ControllerSettings, section_defaults, settings_from_dict
 
 
 def local_machine_params(scenario: Scenario, machine: MachineId) -> LocalMachineParams:
@@ -39,12 +34,22 @@ def local_machine_params(scenario: Scenario, machine: MachineId) -> LocalMachine
 def make_controller(kind: str, params: LocalMachineParams | dict[str, Any],
                     settings: dict[str, Any] | ControllerSettings | None, dt: float
                     ) -> LocalController:
-    """A controller of the given kind ('aec' | 'rnc' | 'none'); settings override defaults."""
-    if kind not in CONTROLLER_CLASSES:
-        raise ValueError(f"unknown controller kind '{kind}' (aec | rnc | none)")
+    """A controller of the given kind (aec_node.kinds: 'aec', 'rnc', 'none' or an installed
+    package's); settings override defaults. UnknownKindError (a ValueError) lists the
+    installed kinds."""
+    if kind not in kinds.kind_names():
+        raise kinds.unknown_kind(kind)
+    cls = kinds.controller_class(kind)
+    if not issubclass(cls, LocalController):
+        raise kinds.ControllerKindError(f"controller kind {kind}: {cls.__name__} does not "
+                                        "subclass aec_node.base.ControllerKind")
     s = settings_from_dict(settings)
     if s.kind != kind:
-        s = replace(s, kind=kind)
+        sections = dict(s.sections)
+        if kind not in sections and kinds.settings_schema(kind) is not None:
+            sections.update(settings_from_dict(
+                {"kind": kind, **section_defaults(kind)}).sections)
+        s = replace(s, kind=kind, sections=sections)
     p = params if isinstance(params, LocalMachineParams) else LocalMachineParams.from_dict(
         params, ignore_unknown=True)
-    return CONTROLLER_CLASSES[kind](p, s, dt)
+    return cls(p, s, dt)

@@ -4,6 +4,9 @@ The ROS node declares one ROS parameter per leaf (dotted names, e.g. ``aec.c1``)
 :func:`flatten_settings`; offline runs and tests build :class:`ControllerSettings` from a
 nested or dotted dict with :func:`settings_from_dict`. ``config/controllers.yaml`` holds the
 values used for the paper's runs. Why each default is what it is: docs/controllers.md.
+A plug-in controller kind's own tunables are a section under its name (``pss.k``), validated
+by the dataclass it gives (its ``settings_schema``, aec_node.kinds), unknown keys refused
+like everywhere else; ``ControllerSettings.section(kind)`` gives any kind's section.
 All quantities per unit on the system base, ω in rad/s (deviation), angles in rad, time in s.
 """
 
@@ -17,11 +20,11 @@ from typing import Any
 
 import yaml
 
+from aec_node import kinds as controller_kinds
 from spm_sim.sensors import STANDARD_SIGMA
 
 LOG = logging.getLogger(__name__)
 
-KINDS = ("aec", "rnc", "none")
 ESTIMATOR_KINDS = ("plant", "algebraic", "ekf")
 # estimator.source is the old name of estimator.kind (kept working; docs/estimators.md)
 LEGACY_E_Q_SOURCES = {"measured": "plant", "algebraic": "algebraic"}
@@ -185,9 +188,20 @@ class ControllerSettings:
     equilibrium: EquilibriumSettings = field(default_factory=EquilibriumSettings)
     aec: AecSettings = field(default_factory=AecSettings)
     rnc: RncSettings = field(default_factory=RncSettings)
+    # plug-in kinds' sections by kind name (their settings_schema's instances): the one of
+    # `kind` always, others when the parameters file has them
+    sections: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         validate_settings(self)
+
+    def section(self, kind: str | None = None) -> Any:
+        """The settings of a kind (default: this one's): aec, rnc, a plug-in's section;
+        None for a kind without any (none)."""
+        kind = kind or self.kind
+        if kind in ("aec", "rnc"):
+            return getattr(self, kind)
+        return self.sections.get(kind)
 
 
 def _check(condition: bool, message: str) -> None:
@@ -201,7 +215,14 @@ def _positive(value: float) -> bool:
 
 def validate_settings(s: ControllerSettings) -> None:
     """Clear errors for values the controllers cannot work with."""
-    _check(s.kind in KINDS, f"kind '{s.kind}' not in {KINDS}")
+    _check(s.kind in controller_kinds.kind_names(),
+           f"kind '{s.kind}': {controller_kinds.unknown_kind(s.kind)}")
+    if controller_kinds.settings_schema(s.kind) is not None:
+        _check(s.kind in s.sections, f"no section for kind '{s.kind}'")
+    for name, section in s.sections.items():
+        u_max = getattr(section, "u_max", math.nan)
+        _check(isinstance(u_max, int | float) and u_max >= 0.0,
+               f"{name}.u_max must be >= 0 (0 = no limit), got {u_max!r}")
     _check(s.estimator.kind in ESTIMATOR_KINDS,
            f"estimator.kind '{s.estimator.kind}' not in {ESTIMATOR_KINDS}")
     _check(s.estimator.v_t_min >= 0.0, "estimator.v_t_min must be >= 0")
@@ -299,6 +320,11 @@ def _nest_dotted(values: dict[str, Any]) -> dict[str, Any]:
 
 def _coerce(name: str, default: Any, value: Any) -> Any:
     """Value of the default's type (ROS gives lists for arrays, ints for whole doubles)."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"controller settings: '{name}' must be true or false, got "
+                             f"{value!r}")
+        return value
     if isinstance(default, tuple):
         return tuple(float(x) for x in value)
     if isinstance(default, int):  # counts (ROS: integer parameters)
@@ -322,8 +348,32 @@ def _group_from_dict(cls: type, prefix: str, values: dict[str, Any]) -> Any:
         raise ValueError(f"controller settings: unknown key(s) {[prefix + k for k in unknown]}"
                          f"; known: {sorted(prefix + k for k in known)}")
     default = cls()
-    return replace(default, **{k: _coerce(prefix + k, getattr(default, k), v)
-                               for k, v in values.items()})
+    try:
+        return replace(default, **{k: _coerce(prefix + k, getattr(default, k), v)
+                                   for k, v in values.items()})
+    except (TypeError, ValueError) as exc:  # a plug-in schema's own check, said as ours
+        if str(exc).startswith("controller settings:"):
+            raise
+        raise ValueError(f"controller settings: {prefix.rstrip('.')}: {exc}") from exc
+
+
+def _plugin_sections(nested: dict[str, Any], kind: str) -> dict[str, Any]:
+    """The plug-in kinds' sections of a settings dict (popped from it), each validated by
+    its kind's schema; the one of ``kind`` from its defaults when not given."""
+    sections = {}
+    for name in [k for k in nested if k in controller_kinds.kind_names()]:
+        schema = controller_kinds.settings_schema(name)
+        if schema is None:
+            continue  # a built-in kind: its groups are above
+        group = nested.pop(name) or {}
+        if not isinstance(group, dict):
+            raise ValueError(f"controller settings: '{name}' must be a mapping")
+        sections[name] = _group_from_dict(schema, f"{name}.", group)
+    if kind in controller_kinds.kind_names() and kind not in sections:
+        schema = controller_kinds.settings_schema(kind)
+        if schema is not None:
+            sections[kind] = _group_from_dict(schema, f"{kind}.", {})
+    return dict(sorted(sections.items()))
 
 
 def settings_from_dict(values: dict[str, Any] | ControllerSettings | None) -> ControllerSettings:
@@ -343,21 +393,34 @@ def settings_from_dict(values: dict[str, Any] | ControllerSettings | None) -> Co
             raise ValueError(f"controller settings: '{name}' must be a mapping")
         groups[name] = _group_from_dict(cls, f"{name}.", group)
     kind = str(nested.pop("kind", ControllerSettings.kind))
+    sections = _plugin_sections(nested, kind)
     if nested:
-        raise ValueError(f"controller settings: unknown key(s) {sorted(nested)}")
-    return ControllerSettings(kind=kind, **groups)
+        raise ValueError(f"controller settings: unknown key(s) {sorted(nested)}; groups "
+                         f"{sorted(_GROUPS)} and the sections of the installed controller "
+                         f"kinds {list(controller_kinds.kind_names())}")
+    return ControllerSettings(kind=kind, sections=sections, **groups)
 
 
 def flatten_settings(settings: ControllerSettings | None = None) -> dict[str, Any]:
     """Dotted name -> value (lists for tuples), e.g. for declaring ROS parameters."""
     settings = settings or ControllerSettings()
     flat: dict[str, Any] = {"kind": settings.kind}
-    for name in _GROUPS:
-        group = getattr(settings, name)
+    groups = [(name, getattr(settings, name)) for name in _GROUPS]
+    for name, group in [*groups, *settings.sections.items()]:
         assert is_dataclass(group)
         for key, value in asdict(group).items():
             flat[f"{name}.{key}"] = list(value) if isinstance(value, tuple) else value
     return flat
+
+
+def section_defaults(kind: str) -> dict[str, Any]:
+    """Dotted name -> default of a plug-in kind's section (e.g. for declaring its ROS
+    parameters); empty for the built-in kinds (flatten_settings has theirs)."""
+    schema = controller_kinds.settings_schema(kind)
+    if schema is None:
+        return {}
+    return {f"{kind}.{key}": list(value) if isinstance(value, tuple) else value
+            for key, value in asdict(schema()).items()}
 
 
 def load_parameters_file(path: str | Path, node_name: str = "/**") -> ControllerSettings:

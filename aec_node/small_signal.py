@@ -6,9 +6,10 @@ Each controller is linearized through its ROS-free API (``LocalController.update
 is a map (ξ_k, meas_k) -> (u_k, ξ_k+1) with ξ its internal state. Per machine
     Δu_k = K_m Δmeas_k + K_ξ Δξ_k,    Δξ_k+1 = G_ξ Δξ_k + G_m Δmeas_k.
 Step: FD_REL_STEP · max(1, |value|) per input (central differences: truncation ~step², the
-laws are smooth at the equilibrium; rounding ~1e-16/step). Internal states by kind
-(CONTROLLER_STATES): the AEC's adaptive estimates ϑ̂ (5 per machine); the RNC (a static
-feedback-linearizing law) and "none" have none.
+laws are smooth at the equilibrium; rounding ~1e-16/step). Internal states: what each controller's
+``internal_state()`` gives (aec_node.base): the AEC's adaptive estimates ϑ̂ (5 per machine),
+a plug-in kind's own states; the RNC (a static feedback-linearizing law) and "none" have
+none.
 
 Continuous law: dξ/dt = (G_ξ - I)/dt Δξ + G_m/dt Δmeas, which is the adaptive laws'
 right-hand side exactly (the AEC integrates them by forward Euler over one period,
@@ -54,7 +55,6 @@ from spm_sim.small_signal import (
 log = logging.getLogger(__name__)
 
 FD_REL_STEP = 1e-6
-CONTROLLER_STATES = {"aec": ("theta_hat", "theta_hat")}  # kind -> (attribute, state label)
 EFD_COLUMN = MEASUREMENT_QUANTITIES.index("e_fd")
 
 
@@ -73,17 +73,13 @@ def build_controllers(sim, params_file: str | Path) -> list[LocalController]:
 
 def controller_state(ctrl: LocalController) -> np.ndarray:
     """The controller's internal state ξ (empty for static laws)."""
-    spec = CONTROLLER_STATES.get(ctrl.kind)
-    if spec is None:
-        return np.zeros(0)
-    return np.array(getattr(ctrl, spec[0]), dtype=float)
+    return np.array(ctrl.internal_state(), dtype=float).reshape(-1)
 
 
 def _with_state(ctrl: LocalController, xi: np.ndarray) -> LocalController:
     c = copy.deepcopy(ctrl)
-    spec = CONTROLLER_STATES.get(c.kind)
-    if spec is not None:
-        setattr(c, spec[0], np.array(xi, dtype=float))
+    if len(xi):
+        c.set_internal_state(np.array(xi, dtype=float))
     return c
 
 
@@ -138,7 +134,7 @@ def linearize_controllers(controllers: list[LocalController], meas_set, dt: floa
         sl = slice(first, end)
         cols = slice(N_MEAS * j, N_MEAS * j + N_MEAS)
         n_j = len(xi0)
-        label = CONTROLLER_STATES.get(ctrl.kind, ("", ""))[1]
+        label = ctrl.state_label or "state"
         machine_id = int(MachineId.from_position(j))
         names += [f"{ctrl.kind}.{label}{i + 1}[{machine_id}]" for i in range(n_j)]
         machine += [j] * n_j

@@ -11,8 +11,13 @@ Schema (docs/design.md), every error names the file, the key and what is expecte
   h: float > 0                   integration step, s
   dt_control: float              controller period, s, an integer multiple of h
   t_end: float > 0               horizon, s (a multiple of dt_control)
-  controllers: {default: aec|rnc|none, settings: {...}, <machine>: kind}
-                                 <machine> is a 1-based index or "machine_NN"
+  controllers: {default: KIND, settings: {...}, roles: {KIND: ROLE}, <machine>: KIND}
+                                 <machine> is a 1-based index or "machine_NN"; KIND an
+                                 installed controller kind (spm_sim.controller_kinds: aec,
+                                 rnc, none and the installed packages'); roles: whether a
+                                 kind replaces the IEEE exciter with exciter_input
+                                 controller_es (filled from the kinds' classes by
+                                 aec_node.kinds.plant_scenario)
   events: [ {t, kind, ...} ]     spm_sim.events; 0 < t <= t_end
   solver: {tol, max_iter, max_angle_deviation}   optional (spm_sim.simulator)
   runtime: {...}                 runtime-only keys, passed through untouched
@@ -30,6 +35,7 @@ from pathlib import Path
 import yaml
 
 from spm_sim.case import CaseError, load_case, resolve_case_dir
+from spm_sim.controller_kinds import BESIDE_EXCITER, BUILTIN_ROLES, ROLES, kind_names
 from spm_sim.dynamics import DynamicsError, resolve_dynamics_path
 from spm_sim.events import EVENT_FIELDS, REQUIRED_FIELDS, Event, branch_row
 from spm_sim.interface import MachineId
@@ -39,7 +45,6 @@ from spm_sim.sensors import MeasurementConfigError, parse_measurement_config
 from spm_sim.spm_model import EXCITER_INPUTS
 
 MACHINE_MODELS = ("two_axis", "classical")
-CONTROLLER_KINDS = ("aec", "rnc", "none")
 TOP_KEYS = {"name", "case", "dynamics", "machine_model", "exciter_input", "load_model", "h",
             "dt_control", "t_end", "controllers", "events", "solver", "runtime", "description",
             "measurement"}
@@ -87,11 +92,27 @@ class Scenario:
         """Controller of machine j (0-based)."""
         return str(self.controllers.get(MachineId.from_position(j), self.controllers["default"]))
 
+    def keeps_exciter(self, j: int) -> bool:
+        """Whether machine j's (0-based) IEEE exciter stays with exciter_input controller_es:
+        its controller kind acts beside the exciter (u at its summing junction; kind none:
+        u = 0) instead of replacing it (E_fd = E_fd0 + u). The role comes from the scenario's
+        controllers.roles, else the built-in kinds' own; a kind of neither is an error (the
+        plant must not guess: aec_node.kinds.plant_scenario fills the roles)."""
+        kind = self.controller_kind(j)
+        role = self.controllers.get("roles", {}).get(kind, BUILTIN_ROLES.get(kind))
+        if role is None:
+            raise ScenarioError(
+                f"{self.source or '<scenario>'}: controller kind '{kind}' of machine "
+                f"{MachineId.from_position(j)}: the plant does not know whether it replaces "
+                f"the IEEE exciter (controllers.roles; aec_node.kinds.plant_scenario gives "
+                f"the kinds' own)")
+        return role == BESIDE_EXCITER
+
     def with_controller_kinds(self, kinds: Sequence[str]) -> Scenario:
         """The same scenario with each machine's controller kind given (position order); the
         plant follows them where it depends on them (exciter_input controller_es)."""
-        settings = {"settings": self.controllers["settings"]} if "settings" in self.controllers \
-            else {}
+        settings = {k: self.controllers[k] for k in ("settings", "roles")
+                    if k in self.controllers}
         if len(set(kinds)) == 1:
             return self.with_(controllers={"default": kinds[0], **settings})
         return self.with_(controllers={"default": "none", **settings, **{
@@ -248,18 +269,33 @@ def _controllers(src: Path, c: object, n_gen: int) -> dict:
                 raise _err(src, "controllers.settings", "expected a mapping")
             out["settings"] = v
             continue
+        if k == "roles":
+            out["roles"] = _roles(src, v)
+            continue
         if k != "default":
             try:
                 k = MachineId.parse(k).check(n_gen)
             except (ValueError, TypeError, AttributeError):
-                raise _err(src, f"controllers.{k}", "expected 'default', 'settings' or a "
-                           f"machine index 1..{n_gen} (or machine_NN)") from None
-        if v not in CONTROLLER_KINDS:
-            raise _err(src, f"controllers.{k}", f"expected one of {list(CONTROLLER_KINDS)}, "
-                       f"got {v!r}")
+                raise _err(src, f"controllers.{k}", "expected 'default', 'settings', 'roles' "
+                           f"or a machine index 1..{n_gen} (or machine_NN)") from None
+        kinds = kind_names()
+        if v not in kinds:
+            raise _err(src, f"controllers.{k}", f"expected one of {list(kinds)} (the "
+                       f"installed controller kinds), got {v!r}")
         out[k] = v
     out.setdefault("default", "none")
     return out
+
+
+def _roles(src: Path, roles: object) -> dict[str, str]:
+    """controllers.roles: {kind: replaces_exciter | beside_exciter}."""
+    if not isinstance(roles, dict):
+        raise _err(src, "controllers.roles", f"expected a mapping {{kind: one of {list(ROLES)}}}")
+    for kind, role in roles.items():
+        if role not in ROLES:
+            raise _err(src, f"controllers.roles.{kind}", f"expected one of {list(ROLES)}, "
+                       f"got {role!r}")
+    return {str(k): str(v) for k, v in roles.items()}
 
 
 def _events(src: Path, evs: object, case, t_end: float) -> list[Event]:

@@ -11,8 +11,10 @@ E_fd (scenario key exciter_input, spm_sim.spm_model.EXCITER_INPUTS): "avr_summin
 unit's IEEE exciter bank (spm_sim.exciters), u added at its summing junction (error =
 V_REF + u - V_C); a unit whose dynamics entry says `exciter: none` gets E_fd0 + u.
 "direct_efd" - E_fd = E_fd0 + u. "controller_es" - the paper's Table I: E_fd = E_fd0 + u for
-a unit with a controller (kind aec or rnc: the controller is its excitation system), its IEEE
-exciter for a unit whose controller kind is none. "none" - E_fd = E_fd0, u ignored.
+a unit whose controller replaces its exciter (aec, rnc, a plug-in kind with
+replaces_exciter: the controller is its excitation system), its IEEE exciter with u at its
+summing junction for a unit whose controller acts beside it (kind none, u = 0; a plug-in kind
+such as a PSS): Scenario.keeps_exciter. "none" - E_fd = E_fd0, u ignored.
 The classical model ignores E_fd (constant E').
 u is held over each control period (zero-order hold).
 
@@ -97,10 +99,11 @@ class Snapshot:
 
 def _make_exciter_groups(data, sc: Scenario) -> list[ExciterGroup]:
     """One exciter bank per exciter type, over the units whose IEEE exciter takes part: every
-    unit with avr_summing, the units without a controller (kind none) with controller_es."""
+    unit with avr_summing, with controller_es the units whose controller kind acts beside
+    the exciter (kind none, and plug-in kinds that say so: Scenario.keeps_exciter)."""
     if sc.exciter_input not in WITH_EXCITERS or sc.machine_model == "classical":
         return []
-    keeps = [sc.exciter_input == "avr_summing" or sc.controller_kind(j) == "none"
+    keeps = [sc.exciter_input == "avr_summing" or sc.keeps_exciter(j)
              for j in range(len(data))]
     groups = []
     for kind in sorted({k for k in data.exciter if k != "none"}):
