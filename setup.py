@@ -46,5 +46,11 @@ setup(
             "discovery_server = spm_runtime.discovery:serve",
             "spm_aec = spm_analysis.cli:main",
         ],
+        # controller kinds (aec_node.kinds): other packages add theirs to the same group
+        "spm_aec.controllers": [
+            "aec = aec_node.aec:AdaptiveExcitationController",
+            "rnc = aec_node.rnc:FeedbackLinearizingController",
+            "none = aec_node.base:NoController",
+        ],
     },
 )

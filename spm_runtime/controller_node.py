@@ -1,4 +1,5 @@
-"""ROS 2 controller node: one machine's excitation controller (aec | rnc | none).
+"""ROS 2 controller node: one machine's excitation controller of any kind (aec_node.kinds:
+aec | rnc | none | an installed package's, e.g. ``-p kind:=pss``).
 
 A thin adapter around aec_node.controllers: parameters in, ExcitationCommand out. It
 subscribes to its own machine's measurement topic only and publishes its own command (and a
@@ -30,7 +31,7 @@ from spm_msgs.msg import ControllerStatus, ExcitationCommand, MachineMeasurement
 
 from aec_node.base import LocalController, LocalMachineParams
 from aec_node.controllers import local_machine_params, make_controller
-from aec_node.settings import flatten_settings, settings_from_dict
+from aec_node.settings import flatten_settings, section_defaults, settings_from_dict
 from spm_runtime.auth import KEY_FILE_PARAMETER, read_key_file
 from spm_runtime.qos import (
     STATUS_QOS,
@@ -161,8 +162,12 @@ class ControllerNode(Node):
                              f"got {j!r}") from None
 
     def _declare_settings(self):
+        """Every tunable as a ROS parameter: the built-in groups, and a plug-in kind's own
+        section (``pss.k``), declared once the kind is known."""
         values = {}
         for name, default in flatten_settings().items():
+            values[name] = self.declare_parameter(name, default).value
+        for name, default in section_defaults(values["kind"]).items():
             values[name] = self.declare_parameter(name, default).value
         return settings_from_dict(values)
 
@@ -407,8 +412,16 @@ def composed_controllers(args: list[str] | None) -> list[ControllerNode]:
     try:
         machines = [int(j) for j in bootstrap.get_parameter_or(
             "machines", Parameter("machines", value=[])).value]
+        # kinds: each machine's kind, comma-separated in the order of machines (a mixed run);
+        # else the shared parameter kind
+        kinds = str(bootstrap.get_parameter_or("kinds", Parameter("kinds", value="")).value)
         shared = {p.name: p.value for p in bootstrap.get_parameters_by_prefix("").values()
-                  if p.name not in ("machines", "machine_index", "use_sim_time")}
+                  if p.name not in ("machines", "machine_index", "use_sim_time", "kinds")}
+        own_kinds = [[Parameter("kind", value=k)] for k in kinds.split(",")] if kinds else \
+            [[] for _ in machines]
+        if len(own_kinds) != len(machines):
+            raise ValueError(f"parameter kinds gives {len(own_kinds)} kinds for "
+                             f"{len(machines)} machines")
         use_sim_time = bootstrap.get_parameter_or(
             "use_sim_time", Parameter("use_sim_time", value=False)).value
         if not machines:
@@ -416,13 +429,13 @@ def composed_controllers(args: list[str] | None) -> list[ControllerNode]:
         lean = lean_requested(args)
         nodes: list[ControllerNode] = []
         try:
-            for j in machines:
+            for j, own_kind in zip(machines, own_kinds, strict=True):
                 nodes.append(ControllerNode(
                     lean=lean, namespace=MachineId(j).namespace, use_global_arguments=False,
                     start_parameter_services=parameter_services_requested(args),
                     parameter_overrides=[Parameter(k, value=v) for k, v in shared.items()]
                     + [Parameter("machine_index", value=j),
-                       Parameter("use_sim_time", value=use_sim_time)]))
+                       Parameter("use_sim_time", value=use_sim_time), *own_kind]))
         except BaseException:
             for node in nodes:  # a later node's bad configuration: none stays half-built
                 node.destroy_node()

@@ -5,7 +5,8 @@ scenario and parameters before starting anything, starts every process on its ow
 on loopback, shows the handshake and run progress from /grid/status, stops everything cleanly
 on completion, error or Ctrl-C (the MCAP file is always closed), and prints a summary.
 
-    spm_aec run [SCENARIO] [--controller aec|rnc|none] [--composed] [--output FILE.mcap]
+    spm_aec run [SCENARIO] [--controller KIND | DEFAULT,M=KIND,A-B=KIND] [--composed]
+                [--output FILE.mcap]
 
 Longer than 500 lines because the options, their validation before anything starts, the
 process start-up and the summary are one command's contract; the processes' own bookkeeping
@@ -33,6 +34,7 @@ from rclpy.signals import SignalHandlerOptions
 from spm_msgs.msg import SimulatorStatus
 
 from aec_node.controllers import local_machine_params
+from aec_node.kinds import assignment, kind_label, plant_scenario
 from aec_node.settings import read_parameters_file, settings_for_node
 from spm_runtime.auth import (
     KEY_FILE_PARAMETER,
@@ -80,6 +82,7 @@ from spm_runtime.shm import remove_stale_fastdds_segments
 from spm_runtime.spin import LOOPS, StopRequest, TakeLoop
 from spm_runtime.wire import WIRES
 from spm_sim import interface
+from spm_sim.dynamics import case_machine_data
 from spm_sim.interface import CONTROLLER_NODE, MachineId
 from spm_sim.paths import PACKAGE, config_dir
 from spm_sim.scenario import Scenario, load_scenario
@@ -97,8 +100,10 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", nargs="?", default="s2_fault_bus1",
                    help="scenario file or name under config/scenarios (default: s2_fault_bus1)")
-    p.add_argument("--controller", choices=("aec", "rnc", "none"),
-                   help="controller kind for every machine (default: the scenario's)")
+    p.add_argument("--controller", metavar="KINDS",
+                   help="controller kind of every machine (aec, rnc, none or an installed "
+                        "package's: aec_node.kinds), or per machine DEFAULT,M=KIND,A-B=KIND "
+                        "(e.g. aec,7=pss,10-12=rnc); default: the scenario's")
     p.add_argument("--params", default=None,
                    help="controllers' ROS parameters file (default: config/controllers.yaml)")
     p.add_argument("--output", type=Path, default=None,
@@ -218,8 +223,7 @@ class RunPlan:
 
     @property
     def kind_label(self) -> str:
-        kinds = sorted(set(self.kinds))
-        return kinds[0] if len(kinds) == 1 else "mixed"
+        return kind_label(self.kinds)
 
 
 def check_options(args: argparse.Namespace) -> None:
@@ -263,7 +267,16 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     if args.exciter_input is not None:
         scenario = scenario.with_(exciter_input=args.exciter_input)
     if args.controller is not None:
-        scenario = scenario.with_(controllers={"default": args.controller})
+        try:
+            kinds = assignment(args.controller, len(case_machine_data(scenario.case,
+                                                                      scenario.dynamics)))
+        except ValueError as exc:
+            raise ValueError(f"--controller {args.controller}: {exc}") from exc
+        scenario = scenario.with_controller_kinds(kinds)
+    try:
+        scenario = plant_scenario(scenario)  # each kind's role for the plant, said first
+    except ValueError as exc:
+        raise ValueError(f"--controller: {exc}") from exc
     params_file = Path(args.params) if args.params else config_dir() / "controllers.yaml"
     if not params_file.is_file():
         raise ValueError(f"{params_file}: no such parameters file")
@@ -278,7 +291,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     kinds = [scenario.controller_kind(m.position) for m in machines]
     machine_params = [local_machine_params(scenario, m).to_dict() for m in machines]
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    label = args.controller or ("mixed" if len(set(kinds)) > 1 else kinds[0])
+    label = kind_label(kinds)
     recorder = "none" if args.no_record else (args.recorder or "inprocess")
     output = None if recorder == "none" else (
         args.output or Path("runs") / f"{scenario.name}_{label}_{stamp}.mcap")
@@ -287,7 +300,8 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     overrides: dict[str, object] = {}
     for key, value in (("mode", args.mode), ("t_end", args.t_end), ("deadline_s", args.deadline),
                        ("handshake_timeout_s", args.handshake_timeout),
-                       ("clock_every", args.clock_every), ("controller_kind", args.controller),
+                       ("clock_every", args.clock_every),
+                       ("controller_kind", args.controller if label != "mixed" else None),
                        ("exciter_input", args.exciter_input)):
         if value is not None:
             overrides[key] = value
@@ -333,12 +347,14 @@ def find_this_prefix() -> None:
 
 
 def executable(name: str) -> list[str]:
-    """The command `ros2 run spm_aec NAME` would run (ament index)."""
+    """The command `ros2 run spm_aec NAME` would run (ament index), under this interpreter:
+    every process of the run sees the packages the launcher sees (plug-in controller kinds
+    installed in its environment among them)."""
     find_this_prefix()
     try:
         path = Path(get_package_prefix(PACKAGE)) / "lib" / PACKAGE / name
         if path.is_file() and os.access(path, os.X_OK):
-            return [str(path)]
+            return [sys.executable, str(path)]
     except (LookupError, ValueError):
         pass
     raise FileNotFoundError(f"executable {name} of {PACKAGE} not found through the ament "
@@ -393,14 +409,13 @@ def controller_args(plan: RunPlan, machine: MachineId) -> list[str]:
 
 def composed_args(plan: RunPlan) -> list[str]:
     """The controllers' ROS arguments of the composed process (simulator_params follow)."""
-    kinds = sorted(set(plan.kinds))
-    if len(kinds) != 1:
-        raise ValueError("composed mode needs one controller kind for all machines")
     # the simulator's loop serves the composed process's controller nodes
     args = [endpoints_flag(plan), "--ros-args", "--params-file", str(plan.params_file)]
     machines = ",".join(str(int(m)) for m in MachineId.all(len(plan.kinds)))
     args += ["-p", f"machines:=[{machines}]"]
-    args += ros_param("kind", kinds[0]) + ros_param("n_machines", len(plan.kinds))
+    if plan.kind_label == "mixed":  # each node its own kind, in the order of machines
+        args += ros_param("kinds", ",".join(plan.kinds))
+    args += ros_param("kind", plan.kinds[0]) + ros_param("n_machines", len(plan.kinds))
     args += ros_param("dt_control", float(plan.scenario.dt_control))
     args += ros_param("use_sim_time", not plan.lean_controllers)
     args += ros_param(TRANSPORT_PARAMETER, plan.composed_transport)
@@ -413,6 +428,8 @@ def simulator_args(plan: RunPlan) -> list[str]:
 
 def simulator_params(plan: RunPlan) -> list[str]:
     args = ros_param("scenario", str(plan.scenario.source))
+    # every machine's kind, as its controller has it (the plant depends on them)
+    args += ros_param("controller_kinds", ",".join(plan.kinds))
     recorder_process = plan.recorder == "process"
     args += ros_param("wait_for_recorder", recorder_process)
     # the launcher's status node, and the recorder process when there is one

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aec_node.kinds import settings_schema
 from aec_node.settings import settings_for_node
 from spm_runtime.auth import CommandSigner, RunKeys
 from spm_runtime.mcap_format import McapRunWriter, RunChannel
@@ -165,13 +166,18 @@ class CommandGate:
 
 def input_limits(document: dict, kinds: list[str]) -> np.ndarray:
     """Each machine's |u| limit for the plant: the u_max its controller is configured with
-    (aec.u_max or rnc.u_max of its section of the parameters file, the one place it is set;
-    0 there means none: inf), and 0 for kind none (no supplementary input)."""
+    (u_max of its kind's section of the parameters file: aec.u_max, rnc.u_max, a plug-in's,
+    the one place it is set; 0 there means none: inf), and 0 for kind none (no
+    supplementary input)."""
     limits = np.zeros(len(kinds))
     for machine, kind in zip(MachineId.all(len(kinds)), kinds, strict=True):
-        if kind == "none":
+        section = settings_for_node(document, machine.controller_node).section(kind)
+        schema = settings_schema(kind)
+        if section is None and schema is not None:  # a plug-in kind the file does not set
+            section = schema()
+        if section is None:  # kind none: no supplementary input
             continue
-        u_max = getattr(settings_for_node(document, machine.controller_node), kind).u_max
+        u_max = section.u_max
         limits[machine.position] = u_max if u_max > 0 else math.inf
     return limits
 

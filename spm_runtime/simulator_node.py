@@ -43,6 +43,7 @@ from spm_msgs.msg import (
 )
 from std_msgs.msg import Bool
 
+from aec_node.kinds import plant_scenario
 from aec_node.settings import read_parameters_file
 from spm_runtime.auth import KEY_FILE_PARAMETER, run_key_file
 from spm_runtime.exit_codes import (
@@ -109,10 +110,17 @@ class SimulatorNode(Node):
         scenario = load_scenario(self.declare_parameter("scenario", "s2_fault_bus1").value)
         # the run's overrides of the scenario (the launcher passes them; "" = the scenario's):
         # the plant depends on the controller kinds with exciter_input controller_es
+        # controller_kind: the run's label (the recording's metadata), and every machine's
+        # kind when it names one; controller_kinds: each machine's, comma-separated (the
+        # launcher's plan); the plant learns each kind's role (aec_node.kinds.plant_scenario)
         kind = str(self.declare_parameter("controller_kind", "").value)
         self.controller_kind = kind
-        if kind:
+        per_machine = str(self.declare_parameter("controller_kinds", "").value)
+        if per_machine:
+            scenario = scenario.with_controller_kinds(per_machine.split(","))
+        elif kind and kind != "mixed":
             scenario = scenario.with_(controllers={"default": kind})
+        scenario = plant_scenario(scenario)
         exciter_input = self.declare_parameter("exciter_input", "").value
         if exciter_input:
             scenario = scenario.with_(exciter_input=exciter_input)
