@@ -137,7 +137,8 @@ def trio_of(ev: Evaluation, scenario: str, reading: str, setting: str) -> Trio |
     comp = ev.comparison(scenario, reading, setting)
     if comp is None:
         return None
-    trio = {k: r.summary for k, r in comp.members.items() if r.summary is not None}
+    trio = {k: r.summary for k, r in comp.members.items()
+            if r.summary is not None and k in ("aec", "rnc", "none")}  # plug-ins aside
     return trio if set(trio) == {"aec", "rnc", "none"} else None
 
 

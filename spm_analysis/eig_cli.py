@@ -22,8 +22,10 @@ from pathlib import Path
 
 from aec_node import small_signal as closed
 from aec_node.closed_loop import ControllerBank
+from aec_node.kinds import assignment, plant_scenario
 from spm_analysis import eig_report as report
 from spm_sim import small_signal as plant_ss
+from spm_sim.dynamics import case_machine_data
 from spm_sim.paths import config_dir
 from spm_sim.scenario import MACHINE_MODELS, ScenarioError, load_scenario
 from spm_sim.simulator import Simulator
@@ -31,16 +33,16 @@ from spm_sim.spm_model import EXCITER_INPUTS
 
 log = logging.getLogger("spm_sim.analysis.eig")
 
-CONTROLLERS = ("aec", "rnc", "none")
-
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="spm_aec eig", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario file or name under config/scenarios/")
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--controller", choices=CONTROLLERS, default=None,
-                   help="every machine's controller (default: the scenario's)")
+    p.add_argument("--controller", default=None, metavar="KINDS",
+                   help="every machine's controller kind (aec, rnc, none or an installed "
+                        "package's), or per machine DEFAULT,M=KIND,A-B=KIND (default: the "
+                        "scenario's); a kind's internal states are linearized like the AEC's")
     p.add_argument("--machine-model", choices=MACHINE_MODELS, default=None)
     p.add_argument("--exciter-input", choices=EXCITER_INPUTS, default=None)
     p.add_argument("--params", type=Path, default=None,
@@ -70,14 +72,19 @@ def _scenario(args: argparse.Namespace):
         changes["machine_model"] = args.machine_model
     if args.exciter_input:
         changes["exciter_input"] = args.exciter_input
-    if args.controller:  # the plant depends on the kinds (exciter_input controller_es)
-        changes["controllers"] = {"default": args.controller}
     if args.dt_control:
         changes["dt_control"] = args.dt_control
         changes["t_end"] = max(1, round(sc.t_end / args.dt_control)) * args.dt_control
     if args.at < 0 or args.at > sc.t_end:
         raise ValueError(f"--at {args.at}: must be within [0, t_end = {sc.t_end}]")
-    return sc.with_(**changes) if changes else sc
+    sc = sc.with_(**changes) if changes else sc
+    if args.controller:  # the plant depends on the kinds (exciter_input controller_es)
+        try:
+            kinds = assignment(args.controller, len(case_machine_data(sc.case, sc.dynamics)))
+        except ValueError as exc:
+            raise ValueError(f"--controller {args.controller}: {exc}") from exc
+        sc = sc.with_controller_kinds(kinds)
+    return plant_scenario(sc)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from aec_node import small_signal as closed
 from aec_node.closed_loop import ControllerBank
+from aec_node.kinds import plant_scenario
 from aec_node.settings import ControllerSettings, load_parameters_file
 from spm_analysis.matrix import Configuration, Evaluation, RunRecord
 from spm_sim.interface import MachineId
@@ -54,8 +55,8 @@ def with_theta_star(settings: ControllerSettings) -> ControllerSettings:
 @functools.cache
 def _modes(case: str, dynamics: str, machine_model: str, exciter_input: str, kind: str,
            params: str, scenario: str, theta_star: bool) -> EquilibriumModes:
-    sc = load_scenario(scenario).with_(exciter_input=exciter_input,
-                                       controllers={"default": kind})
+    sc = plant_scenario(load_scenario(scenario).with_(exciter_input=exciter_input,
+                                                      controllers={"default": kind}))
     sim = Simulator(sc)
 
     def settings_of(machine: MachineId) -> ControllerSettings:

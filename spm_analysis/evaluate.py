@@ -34,6 +34,7 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 
+from aec_node.kinds import kind_names
 from spm_analysis.eig_section import small_signal_lines
 from spm_analysis.evaluation_report import ScenarioSection, write_report
 from spm_analysis.figures import (
@@ -80,6 +81,7 @@ SCENARIO_SECTIONS: list[ScenarioSection] = [small_signal_lines]
 DEADLINE_S = 30.0
 # How the AEC's two settings are drawn (the RNC and IEEE in their kind's colour).
 AEC_STYLES = {"recommended": ("tab:red", "-"), "paper": ("darkorange", "--")}
+PLUGIN_COLOR = "tab:purple"  # a plug-in kind
 
 
 # ----------------------------------------------------------------------------- options
@@ -97,8 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--readings", nargs="+", default=list(READINGS), choices=list(READINGS),
                    help="a: controller = excitation system, b: u at the AVR summing "
                         "junction (default: both)")
-    p.add_argument("--kinds", nargs="+", default=list(KINDS), choices=KINDS,
-                   help="controller kinds (default: aec rnc none)")
+    p.add_argument("--kinds", nargs="+", default=list(KINDS), choices=kind_names(),
+                   help="controller kinds (default: aec rnc none); an installed package's "
+                        "kind runs in each reading with the reading's parameters file")
     p.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=SETTINGS,
                    help="the AEC's settings: recommended (the reading's parameters file), "
                         "paper (config/controllers_paper.yaml) (default: both)")
@@ -230,7 +233,7 @@ def table_ii_cells(groups: Sequence[Comparison[RunRecord]], settings: IndexSetti
 def _plot_entry(record: RunRecord) -> PlotRun:
     c = record.config
     color, style = (AEC_STYLES[c.setting] if c.kind == "aec"
-                    else (CONTROLLER_COLORS[c.kind], "-"))
+                    else (CONTROLLER_COLORS.get(c.kind, PLUGIN_COLOR), "-"))
     label = c.label.removesuffix(f" ({c.reading})") if c.reading else c.label
     return PlotRun(record.run, label, color, style)
 

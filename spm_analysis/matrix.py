@@ -12,7 +12,9 @@ printed (config/controllers_paper.yaml); the RNC with the reading's recommended 
 ``none`` (the IEEE exciters alone) is the same plant in both readings (with controller_es a
 unit whose controller is none keeps its IEEE exciter: spm_sim/simulator.py), so it runs once
 per scenario and enters both comparisons. A comparison is one scenario, one reading and one
-AEC setting: AEC(reading, setting), RNC(reading), IEEE.
+AEC setting: AEC(reading, setting), RNC(reading), IEEE, and any plug-in kind asked for
+(aec_node.kinds; it runs in each reading with the reading's parameters file, its section
+there or its schema's defaults, and enters that reading's comparisons like the RNC).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Generic, TypeVar
 
+from aec_node.kinds import kind_names
 from spm_analysis.metrics import IndexSettings
 from spm_analysis.outputs import CONTROLLER_LABELS
 from spm_analysis.summary import RunSummary
@@ -50,7 +53,7 @@ READINGS: dict[str, Reading] = {
 SETTINGS = ("recommended", "paper")
 SETTING_LABELS = {"recommended": "recommended", "paper": "as printed"}
 PAPER_PARAMS = "controllers_paper.yaml"  # the paper's law as printed (= the code defaults)
-KINDS = ("aec", "rnc", "none")
+KINDS = ("aec", "rnc", "none")  # the paper's; plug-in kinds run when asked for
 # Where u enters with kind none: the IEEE exciters alone either way.
 EXCITERS_ALONE_INPUTS = ("controller_es", "avr_summing")
 
@@ -64,8 +67,9 @@ class Configuration:
     setting: str | None = None  # "recommended" | "paper" (RNC: recommended); None for none
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ValueError(f"controller kind {self.kind!r}: expected one of {KINDS}")
+        if self.kind not in kind_names():
+            raise ValueError(f"controller kind {self.kind!r}: expected one of the installed "
+                             f"kinds {kind_names()}")
         if self.kind == "none":
             if self.reading is not None or self.setting is not None:
                 raise ValueError("kind none has no reading or setting (same plant in both)")
@@ -89,7 +93,7 @@ class Configuration:
     @property
     def label(self) -> str:
         """'AEC as printed (a)', 'RNC (b)', 'IEEE' (tables, legends)."""
-        kind = CONTROLLER_LABELS[self.kind]
+        kind = CONTROLLER_LABELS.get(self.kind, self.kind)
         if self.kind == "none":
             return kind
         setting = f" {SETTING_LABELS[self.setting]}" if self.kind == "aec" else ""
@@ -123,6 +127,8 @@ def plan(scenarios: Sequence[str], readings: Sequence[str] = tuple(READINGS),
                 jobs += [(scenario, Configuration("aec", reading, s)) for s in settings]
             if "rnc" in kinds:
                 jobs.append((scenario, Configuration("rnc", reading, "recommended")))
+            jobs += [(scenario, Configuration(k, reading, "recommended")) for k in kinds
+                     if k not in KINDS]
     return jobs
 
 
@@ -175,11 +181,13 @@ def comparisons(items: Iterable[tuple[str, Configuration, T]]) -> list[Compariso
         for reading in READINGS:
             rnc = next((x for c, x in mine if c.kind == "rnc" and c.reading == reading), None)
             aec = {c.setting: x for c, x in mine if c.kind == "aec" and c.reading == reading}
+            plugins = {c.kind: x for c, x in mine if c.kind not in KINDS and c.reading == reading}
             settings = [s for s in SETTINGS if s in aec] or (
-                ["recommended"] if rnc is not None else [])
+                ["recommended"] if rnc is not None or plugins else [])
             for setting in settings:
                 members = {k: v for k, v in (("aec", aec.get(setting)), ("rnc", rnc),
-                                             ("none", none)) if v is not None}
+                                             *plugins.items(), ("none", none))
+                           if v is not None}
                 if len(members) >= 2:
                     groups.append(Comparison(scenario, reading, setting, members))
     return groups

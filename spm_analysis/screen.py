@@ -31,6 +31,7 @@ from pathlib import Path
 
 import yaml
 
+from aec_node.kinds import kind_names
 from aec_node.settings import read_parameters_file, settings_for_node
 from spm_analysis.screen_engine import EngineError, EngineReport, run_tasks
 from spm_analysis.screen_report import write_report
@@ -39,7 +40,7 @@ from spm_analysis.screen_task import ScreenOptions, ScreenTask
 from spm_sim.contingencies import GENERATED_SETS, ContingencyError, ContingencySet, contingency_set
 from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
-from spm_sim.scenario import CONTROLLER_KINDS, ScenarioError, load_scenario
+from spm_sim.scenario import ScenarioError, load_scenario
 from spm_sim.simulator import Simulator
 
 LOG = logging.getLogger("spm_aec.screen")
@@ -48,10 +49,11 @@ DEFAULTS = ScreenOptions()
 
 def _kinds(text: str) -> list[str]:
     kinds = [k for k in text.replace(",", " ").split() if k]
-    bad = [k for k in kinds if k not in CONTROLLER_KINDS]
+    bad = [k for k in kinds if k not in kind_names()]
     if bad or not kinds:
-        raise argparse.ArgumentTypeError(f"controller kinds are {', '.join(CONTROLLER_KINDS)}"
-                                         f" (comma-separated), got {text!r}")
+        raise argparse.ArgumentTypeError(f"controller kinds are {', '.join(kind_names())}"
+                                         f" (the installed ones, comma-separated), got "
+                                         f"{text!r}")
     return kinds
 
 
@@ -62,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", required=True, dest="contingency_set", metavar="SET",
                    help=f"{' | '.join(GENERATED_SETS)} | a contingency YAML file")
     p.add_argument("--controllers", type=_kinds, action="extend", metavar="KINDS",
-                   help="controller kinds, comma-separated, repeatable (default: none,aec,rnc)")
+                   help="controller kinds, comma-separated, repeatable (default: none,aec,rnc;"
+                        " any installed kind: aec_node.kinds)")
     p.add_argument("--out", type=Path, required=True, help="results and report directory")
     p.add_argument("--params", type=Path, default=None,
                    help="controllers' ROS parameters file (default: config/controllers.yaml)")

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from aec_node.closed_loop import ControllerBank
+from aec_node.kinds import plant_scenario, source_files
 from aec_node.settings import settings_for_node
 from spm_analysis.damping import max_coi_angle_deviation
 from spm_analysis.run_measures import run_damping
@@ -147,12 +148,13 @@ def _files_digest(paths: list[Path]) -> str:
 @functools.cache
 def code_digest(controller: str = "aec") -> str:
     """Digest of the source files that compute a result of this controller kind (once per
-    process)."""
+    process): the plant's, the controllers' (not for kind none) and a plug-in kind's own
+    module."""
     files = []
     for name in _PLANT_CODE + (_CONTROLLER_CODE if controller != "none" else ()):
         p = _PACKAGE_ROOT / name
         files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
-    return _files_digest(files)
+    return _files_digest(files + source_files(controller))
 
 
 def scenario_identity(sc: Scenario) -> dict[str, Any]:
@@ -184,9 +186,10 @@ def simulate(task: ScreenTask, t_clear: float | None, t_end: float) -> Trajector
 
 def contingency_scenario(task: ScreenTask, t_clear: float | None, t_end: float) -> Scenario:
     """The scenario a run of the task simulates: the contingency on the base scenario, every
-    machine with the task's controller kind."""
+    machine with the task's controller kind (any installed kind; plug-in kinds go through
+    ControllerBank like aec and rnc)."""
     sc = task.contingency.scenario(task.base, task.options.t_start, t_clear, t_end)
-    return sc.with_controller_kinds([task.controller] * _n_machines(sc))
+    return plant_scenario(sc.with_controller_kinds([task.controller] * _n_machines(sc)))
 
 
 def _n_machines(sc: Scenario) -> int:
