@@ -362,10 +362,14 @@ def executable(name: str) -> list[str]:
 
 
 def ros_param(name: str, value: object) -> list[str]:
+    """``-p name:=value``; the value is read as YAML, so a string goes double-quoted (a kind
+    named nan, a path like 1.0, stay strings)."""
     if isinstance(value, bool):
         text = "true" if value else "false"
     elif isinstance(value, float):
         text = repr(value)
+    elif isinstance(value, str):
+        text = json.dumps(value)
     else:
         text = str(value)
     return ["-p", f"{name}:={text}"]
