@@ -2,6 +2,7 @@
 the test's faulty kinds) installed: prints one JSON line of what it found.
 
     python kinds_probe.py discover
+    python kinds_probe.py matrix
     python kinds_probe.py compare RUN.mcap KINDS EXCITER_INPUT T_END
 """
 
@@ -18,6 +19,7 @@ from aec_node import kinds
 from aec_node.closed_loop import ControllerBank
 from aec_node.controllers import make_controller
 from aec_node.settings import settings_from_dict
+from spm_analysis.matrix import comparisons, plan
 from spm_analysis.runs import read_run
 from spm_sim.controller_kinds import kind_names
 from spm_sim.interface import STATUS_HELD, STATUS_OK, MachineId
@@ -52,6 +54,14 @@ def discover() -> dict:
         "section": repr(settings_from_dict({"kind": "pss", "pss.k": 5.0}).section()),
         "pss_source": [p.name for p in kinds.source_files("pss")],
     }
+
+
+def matrix() -> dict:
+    """The evaluation's plan and comparisons with the example kind among them."""
+    from_plan = plan(["s2_fault_bus1"], kinds=["aec", "pss", "none"], settings=["recommended"])
+    groups = comparisons([(sc, c, c.name) for sc, c in from_plan])
+    return {"plan": [c.name for _, c in from_plan], "labels": [c.label for _, c in from_plan],
+            "comparisons": [{"key": list(g.key), "members": g.members} for g in groups]}
 
 
 def statuses(path: str) -> dict[int, list[tuple[int, int]]]:
@@ -105,6 +115,8 @@ def compare(path: str, spec: str, exciter_input: str, t_end: float) -> dict:
 def main(argv: list[str]) -> int:
     if argv[0] == "discover":
         result = discover()
+    elif argv[0] == "matrix":
+        result = matrix()
     elif argv[0] == "compare":
         result = compare(argv[1], argv[2], argv[3], float(argv[4]))
     else:

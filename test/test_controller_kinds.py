@@ -142,6 +142,17 @@ def test_the_example_package_is_found_by_name(plugin_python):
     assert "pss" not in controller_kinds.kind_names()  # this interpreter: not installed
 
 
+def test_evaluate_plans_a_plug_in_kind_in_each_reading(plugin_python):
+    got = probe(plugin_python, "matrix")
+    assert got["plan"] == ["none", "aec_a_recommended", "pss_a_recommended",
+                           "aec_b_recommended", "pss_b_recommended"]
+    assert "pss (a)" in got["labels"]
+    for comp in got["comparisons"]:
+        reading = comp["key"][1]
+        assert comp["members"] == {"aec": f"aec_{reading}_recommended", "none": "none",
+                                   "pss": f"pss_{reading}_recommended"}
+
+
 def launch(python: Path, out: Path, *args: str) -> subprocess.CompletedProcess:
     domain = free_domain_id()
     done = subprocess.run([str(python), "-m", "spm_runtime.launcher", "s2_fault_bus1",
