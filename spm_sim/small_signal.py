@@ -166,7 +166,10 @@ def _input_matrix(model, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     fu = np.zeros((model.nx, m))
     if mach.classical or model.exciter_input == "none":
         return fu
-    direct = ~model.has_bank if model.exciter_input == "avr_summing" else np.ones(m, bool)
+    # E_fd = E_fd0 + u where no exciter bank drives the unit (SPMModel.efd): every unit
+    # with direct_efd; with avr_summing and controller_es those without a bank (with
+    # controller_es a unit whose controller acts beside its exciter keeps the bank)
+    direct = ~model.has_bank
     j = np.flatnonzero(direct)
     fu[3 * m + j, j] = 1.0 / mach.td0[j]  # T'_d0 dE'_q/dt = ... + E_fd0 + u
     if model.groups:
@@ -217,7 +220,7 @@ def _measurement_matrices(model, x: np.ndarray, y: np.ndarray
         hx[row + q["e_q_prime"], 3 * m + j] = 1.0
     r_efd = row + q["e_fd"]
     if not mach.classical and model.exciter_input != "none":
-        direct = ~model.has_bank if model.exciter_input == "avr_summing" else np.ones(m, bool)
+        direct = ~model.has_bank  # as in _input_matrix
         dm[r_efd[direct], j[direct]] = 1.0  # E_fd = E_fd0 + u
         for grp in model.groups:
             rr, cc = grp.bank.defd_dx.nonzero()

@@ -306,3 +306,17 @@ def test_aec_with_theta2_at_its_nominal_value_is_unstable_at_the_equilibrium(tmp
     sc = load_scenario("s2_fault_bus1").with_(exciter_input="controller_es",
                                               controllers={"default": "aec"})
     assert _max_real_part(sc, params) > 0.5
+
+
+def test_a_unit_that_keeps_its_exciter_takes_u_through_the_exciter_alone():
+    """exciter_input controller_es: a unit whose controller acts beside its IEEE exciter
+    (kind none here; a PSS-like plug-in kind too) has u at the exciter's summing junction,
+    not also as E_fd0 + u (the simulator overwrites E_fd of a unit with a bank); a unit whose
+    controller replaces the exciter has u on E'_q directly."""
+    sc = load_scenario("s2_fault_bus1").with_(exciter_input="controller_es")
+    sim = Simulator(sc.with_controller_kinds(["none"] + ["aec"] * 53))
+    plant = linearize(sim)
+    kept = {n: v for n, v in zip(plant.states.names, plant.b[:, 0], strict=True) if v != 0}
+    replaced = {n: v for n, v in zip(plant.states.names, plant.b[:, 1], strict=True) if v != 0}
+    assert list(kept) == ["DC1C.V_R[1]"]
+    assert list(replaced) == ["eq_p[2]"]
