@@ -212,3 +212,10 @@ def test_eig_linearizes_a_plug_in_kinds_states(plugin_python, tmp_path):
                                                                                     "pss"}
     text = (tmp_path / "eig.json").read_text()  # the states' names, among the participants
     assert "pss.pss_z1[7]" in text
+
+
+def test_the_guide_quotes_the_example_as_it_is():
+    guide = (REPO / "docs" / "writing_a_controller.md").read_text()
+    code = (EXAMPLE / "spm_pss.py").read_text()
+    assert f"```python\n{code}```" in guide
+    assert "spm_pss" not in {p.name for p in REPO.glob("*")}  # not part of the project
