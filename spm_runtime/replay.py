@@ -43,6 +43,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from spm_msgs.msg import ExcitationCommand, MachineMeasurement
 
+from aec_node.kinds import kind_names
 from spm_runtime import launcher
 from spm_runtime.auth import RunKeys, run_key_file, write_key_file, write_machine_key_files
 from spm_runtime.dds import free_domain_id, ros_environment
@@ -227,8 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", type=Path, default=None,
                    help="controllers' parameters file (default: the one recorded in the "
                         "run's metadata, else config/controllers.yaml)")
-    p.add_argument("--kind", choices=("aec", "rnc", "none"), default=None,
-                   help="controller kind (default: the recorded one)")
+    p.add_argument("--kind", choices=kind_names(), default=None,
+                   help="controller kind, any installed one (default: the recorded one)")
     p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
                    help=f"max |u_replay - u_recorded| (default {DEFAULT_TOLERANCE:g})")
     p.add_argument("--step-timeout", type=float, default=30.0, metavar="S",
@@ -282,9 +283,9 @@ def make_replay_plan(run: Recording, args: argparse.Namespace, workdir: Path, lo
     for j in machines:
         machine = MachineId(j)
         kind = args.kind or run.machines[j].kind or run.controller_kind
-        if kind not in ("aec", "rnc", "none"):
-            raise InputError(f"machine {j}: recorded controller kind {kind!r} unknown; "
-                             "give --kind")
+        if kind not in kind_names():
+            raise InputError(f"machine {j}: recorded controller kind {kind!r} is not "
+                             f"installed ({', '.join(kind_names())}); give --kind")
         plan.kinds[machine.position] = kind
     plan.key_file = replay_key_file(run, workdir)
     plan.machine_keys = write_machine_key_files(run_key_file(plan.key_file), machines,

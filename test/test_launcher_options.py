@@ -25,7 +25,10 @@ BAD = [
     (["--no-record", "--output", "x.mcap"], "--no-record"),
     (["--params", "missing.yaml"], "missing.yaml"),
     (["no_such_scenario"], "no_such_scenario"),
-    (["--controller", "pid"], "--controller"),  # argparse's own error
+    (["--controller", "pid"], "installed: aec, rnc, none"),
+    (["--controller", "aec,7=pid"], "--controller"),
+    (["--controller", "aec,99=rnc"], "--controller"),
+    (["--controller", "aec,7"], "--controller"),
     (["--t-end", "ten"], "--t-end"),
     (["--deadline", "inf"], "--deadline"),
     (["--deadline", "0"], "--deadline"),
