@@ -53,6 +53,7 @@ BUILTIN_CLASSES = {
 }
 assert tuple(BUILTIN_CLASSES) == BUILTIN_KINDS
 __all__ = ["ENTRY_POINT_GROUP", "ControllerKindError", "UnknownKindError", "assignment",
+           "assignment_kinds",
            "controller_class", "kind_label", "kind_names", "plant_scenario", "refresh",
            "replaces_exciter", "settings_schema", "source_files", "unknown_kind"]
 
@@ -186,6 +187,12 @@ def assignment(text: str, n_machines: int) -> list[str]:
         if kind not in kind_names():
             raise unknown_kind(kind)
     return kinds
+
+
+def assignment_kinds(text: str) -> list[str]:
+    """The distinct kinds an assignment names, default first (no machine count needed)."""
+    default, *rest = (p.strip() for p in str(text).split(","))
+    return list(dict.fromkeys([default, *(p.partition("=")[2].strip() for p in rest)]))
 
 
 def _machines(where: str, n: int, text: str) -> list[MachineId]:

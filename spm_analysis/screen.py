@@ -31,7 +31,7 @@ from pathlib import Path
 
 import yaml
 
-from aec_node.kinds import kind_names
+from aec_node.kinds import assignment, kind_names
 from aec_node.settings import read_parameters_file, settings_for_node
 from spm_analysis.screen_engine import EngineError, EngineReport, run_tasks
 from spm_analysis.screen_report import write_report
@@ -48,6 +48,10 @@ DEFAULTS = ScreenOptions()
 
 
 def _kinds(text: str) -> list[str]:
+    """Kinds, comma-separated; a text with '=' is one per-machine assignment (a mixed grid,
+    aec_node.kinds.assignment), checked against the grid in plan_tasks."""
+    if "=" in text:
+        return [text.strip()]
     kinds = [k for k in text.replace(",", " ").split() if k]
     bad = [k for k in kinds if k not in kind_names()]
     if bad or not kinds:
@@ -65,7 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"{' | '.join(GENERATED_SETS)} | a contingency YAML file")
     p.add_argument("--controllers", type=_kinds, action="extend", metavar="KINDS",
                    help="controller kinds, comma-separated, repeatable (default: none,aec,rnc;"
-                        " any installed kind: aec_node.kinds)")
+                        " any installed kind: aec_node.kinds); an argument with '=' is one "
+                        "per-machine assignment, e.g. aec,7=rnc (a mixed grid)")
     p.add_argument("--out", type=Path, required=True, help="results and report directory")
     p.add_argument("--params", type=Path, default=None,
                    help="controllers' ROS parameters file (default: config/controllers.yaml)")
@@ -153,6 +158,12 @@ def plan_tasks(args: argparse.Namespace) -> tuple[list[ScreenTask], ContingencyS
     except Exception as exc:  # yaml errors, unknown keys, bad values: input errors
         raise ValueError(f"--params {params_file}: {exc}") from exc
     kinds = list(dict.fromkeys(args.controllers or ["none", "aec", "rnc"]))
+    n_machines = Simulator(base).n_machines
+    for kind in kinds:
+        try:
+            assignment(kind, n_machines)
+        except ValueError as exc:
+            raise ValueError(f"--controllers {kind}: {exc}") from exc
     tasks = [ScreenTask(base, c, kind, parameters, options)
              for c in contingencies.contingencies for kind in kinds]
     return tasks, contingencies, Path(params_file)

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from aec_node.closed_loop import ControllerBank
-from aec_node.kinds import plant_scenario, source_files
+from aec_node.kinds import assignment, assignment_kinds, plant_scenario, source_files
 from aec_node.settings import settings_for_node
 from spm_analysis.damping import max_coi_angle_deviation
 from spm_analysis.run_measures import run_damping
@@ -100,7 +100,8 @@ class ScreenOptions:
 
 @dataclass(frozen=True)
 class ScreenTask:
-    """One contingency × one controller kind on a base scenario.
+    """One contingency × one controller kind (or a per-machine assignment of kinds,
+    ``aec,7=pss``) on a base scenario.
 
     parameters: the parsed ROS parameters file of the controllers (aec_node.settings
     read_parameters_file), each machine's section taken as the launcher takes it."""
@@ -150,11 +151,14 @@ def code_digest(controller: str = "aec") -> str:
     """Digest of the source files that compute a result of this controller kind (once per
     process): the plant's, the controllers' (not for kind none) and a plug-in kind's own
     module."""
+    kinds = assignment_kinds(controller)
     files = []
-    for name in _PLANT_CODE + (_CONTROLLER_CODE if controller != "none" else ()):
+    for name in _PLANT_CODE + (_CONTROLLER_CODE if kinds != ["none"] else ()):
         p = _PACKAGE_ROOT / name
         files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
-    return _files_digest(files + source_files(controller))
+    for kind in kinds:
+        files += source_files(kind)
+    return _files_digest(files)
 
 
 def scenario_identity(sc: Scenario) -> dict[str, Any]:
@@ -187,9 +191,11 @@ def simulate(task: ScreenTask, t_clear: float | None, t_end: float) -> Trajector
 def contingency_scenario(task: ScreenTask, t_clear: float | None, t_end: float) -> Scenario:
     """The scenario a run of the task simulates: the contingency on the base scenario, every
     machine with the task's controller kind (any installed kind; plug-in kinds go through
-    ControllerBank like aec and rnc)."""
+    ControllerBank like aec and rnc), or each its own (a per-machine assignment,
+    aec_node.kinds.assignment: a mixed grid)."""
     sc = task.contingency.scenario(task.base, task.options.t_start, t_clear, t_end)
-    return plant_scenario(sc.with_controller_kinds([task.controller] * _n_machines(sc)))
+    return plant_scenario(sc.with_controller_kinds(assignment(task.controller,
+                                                              _n_machines(sc))))
 
 
 def _n_machines(sc: Scenario) -> int:

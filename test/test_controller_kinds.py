@@ -20,6 +20,8 @@ import pytest
 from aec_node import kinds
 from aec_node.controllers import make_controller
 from aec_node.settings import settings_from_dict
+from spm_analysis import screen
+from spm_analysis.screen_task import contingency_scenario
 from spm_runtime.dds import free_domain_id, processes_in_domain
 from spm_sim import controller_kinds
 from spm_sim.scenario import ScenarioError, load_scenario
@@ -87,6 +89,22 @@ def test_the_plant_asks_each_kind_whether_it_replaces_the_exciter():
     assert [mixed.keeps_exciter(j) for j in range(3)] == [False, True, False]
     with pytest.raises(ScenarioError, match=r"'controllers.roles.aec'.*'sideways'"):
         sc.with_(controllers={"default": "aec", "roles": {"aec": "sideways"}})
+
+
+def test_a_screen_may_run_a_mixed_grid(tmp_path):
+    def tasks(*controllers):
+        args = screen.build_parser().parse_args([
+            "s2_fault_bus1", "--set", "bus-faults", "--limit", "1", "--out", str(tmp_path),
+            *(x for c in controllers for x in ("--controllers", c))])
+        return screen.plan_tasks(args)[0]
+
+    mixed, plain = tasks("aec,7=rnc,10-11=none", "aec")
+    assert mixed.controller == "aec,7=rnc,10-11=none" and mixed.key != plain.key
+    sc = contingency_scenario(mixed, 0.1, 1.0)
+    assert [sc.controller_kind(j) for j in (0, 6, 9, 10, 11)] == [
+        "aec", "rnc", "none", "none", "aec"]
+    with pytest.raises(ValueError, match=r"--controllers aec,7=pid: unknown controller kind"):
+        tasks("aec,7=pid")
 
 
 # ----------------------------------------------------------------------------- installed
