@@ -199,6 +199,7 @@ class LocalController:
         self._last_reason: str | None = None
         self._last_step: int | None = None
         self._said_raise = False
+        self._u_limit = self.output_limit  # 0: the law limits its own output (or none)
         self._equilibrium_samples: list[tuple[float, ...]] = []
         if settings.equilibrium.source == "given":
             self.capture_equilibrium(self._given_equilibrium_measurement())
@@ -287,15 +288,18 @@ class LocalController:
                 LOG.warning("%s machine %d step %d: the control law raised", self.kind,
                             m.machine_index, m.step, exc_info=True)
             return self._reject(m, f"control law raised {type(exc).__name__}: {exc}")
-        if u is None:
-            return self._reject(m, "control law returned nothing")
-        try:
-            u = float(u)
-        except (TypeError, ValueError):
-            return self._reject(m, f"control law returned {type(u).__name__}, not a number")
+        if type(u) is not float:  # the built-in laws' case costs one test
+            if u is None:
+                return self._reject(m, "control law returned nothing")
+            try:
+                u = float(u)
+            except (TypeError, ValueError):
+                return self._reject(m, f"control law returned {type(u).__name__}, not a "
+                                    "number")
         if not math.isfinite(u):  # e.g. the RNC's I_q at a bolted fault on its own terminal
             return self._reject(m, f"control law undefined at v_t={m.v_t:g}")
-        u = limit_output(u, self.output_limit)
+        if self._u_limit:
+            u = limit_output(u, self._u_limit)
         self._last_valid_u = u
         self._source.input_applied(u)
         return u, STATUS_OK

@@ -32,6 +32,7 @@ from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
 
+from spm_sim import controller_kinds as names
 from spm_sim.controller_kinds import (
     BESIDE_EXCITER,
     BUILTIN_KINDS,
@@ -39,7 +40,6 @@ from spm_sim.controller_kinds import (
     REPLACES_EXCITER,
     installed_entry_points,
     kind_names,
-    refresh,
 )
 from spm_sim.interface import MachineId
 from spm_sim.scenario import Scenario
@@ -129,6 +129,13 @@ def controller_class(name: str) -> type:
         raise ControllerKindError(f"{where}: settings_schema (a dataclass with u_max) is "
                                   "required")
     return cls
+
+
+def refresh() -> None:
+    """Read the installed distributions again and forget the loaded classes (after a
+    package was installed or removed in a running process)."""
+    names.refresh()
+    controller_class.cache_clear()
 
 
 def settings_schema(name: str) -> type | None:
