@@ -64,15 +64,17 @@ def matrix() -> dict:
             "comparisons": [{"key": list(g.key), "members": g.members} for g in groups]}
 
 
-def statuses(path: str) -> dict[int, list[tuple[int, int]]]:
-    """machine -> [(last_step, rejected_inputs)] of its recorded ControllerStatus."""
-    out: dict[int, list[tuple[int, int]]] = {}
+def statuses(path: str) -> dict[int, list[tuple[int, int, int, str]]]:
+    """machine -> [(last_step, rejected_inputs, len(estimates), kind)] of its recorded
+    ControllerStatus messages."""
+    out: dict[int, list[tuple[int, int, int, str]]] = {}
     with AnyReader([Path(path)]) as reader:
         conns = [c for c in reader.connections if c.topic.endswith("/controller_status")]
         for c, _, raw in reader.messages(conns):
             msg = reader.deserialize(raw, c.msgtype)
             out.setdefault(int(msg.machine_index), []).append(
-                (int(msg.last_step), int(msg.rejected_inputs)))
+                (int(msg.last_step), int(msg.rejected_inputs), len(msg.estimates),
+                 str(msg.controller_kind)))
     return out
 
 
@@ -100,15 +102,19 @@ def compare(path: str, spec: str, exciter_input: str, t_end: float) -> dict:
                                                             strict=True) if s == STATUS_HELD],
             "offline_rejected": int(bank.controllers[j].rejected_inputs),
             "status_rejected_match": all(int(cumulative[step]) == rejected
-                                         for step, rejected in status_msgs[machine]),
+                                         for step, rejected, _, _ in status_msgs[machine]),
             "status_messages": len(status_msgs[machine]),
             "held_equals_previous": bool(all(
                 reference.u[k, j] == reference.u[k - 1, j]
                 for k, s in enumerate(offline) if s == STATUS_HELD and k > 0)),
         }
     kinds_recorded = sorted({c.controller_kind for c in recorded.commands.values()})
+    status_of = {kind: sorted({(n, k) for msgs in status_msgs.values()
+                               for _, _, n, k in msgs if k == kind})
+                 for kind in set(machine_kinds)}
     return {"diffs": diffs, "max_u": float(np.abs(reference.u).max()), "faulty": faulty,
             "label": recorded.controller_kind, "kinds_recorded": kinds_recorded,
+            "status_estimates": {k: [n for n, _ in v] for k, v in status_of.items()},
             "completed": reference.diverged is None and len(recorded.t) == len(reference.t)}
 
 

@@ -209,6 +209,8 @@ def test_a_mixed_run_of_54_processes_with_failing_laws_equals_its_offline_loop(
     assert got["completed"] and got["label"] == "mixed"
     assert got["kinds_recorded"] == ["aec", "nan", "none", "nothing", "pss", "raises", "rnc"]
     assert max(got["diffs"].values()) <= 1e-9, got["diffs"]
+    # the statuses carry each kind's diagnostics: the PSS's three states, the AEC's five
+    assert got["status_estimates"]["pss"] == [3] and got["status_estimates"]["aec"] == [5]
     for kind in ("raises", "nan", "nothing"):
         f = got["faulty"][kind]
         assert f["offline_held_steps"] == list(range(4, round(T_END / 0.01) + 1, 5)), kind
