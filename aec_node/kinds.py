@@ -27,6 +27,7 @@ import dataclasses
 import functools
 import inspect
 import logging
+import re
 import sys
 from collections.abc import Sequence
 from importlib import metadata
@@ -52,6 +53,11 @@ BUILTIN_CLASSES = {
     "none": "aec_node.base:NoController",
 }
 assert tuple(BUILTIN_CLASSES) == BUILTIN_KINDS
+# names a kind cannot take: the parameters file's groups (aec_node.settings), the scenario's
+# controllers keys, the label of a run of several kinds
+RESERVED_NAMES = ("kind", "estimator", "ekf", "guard", "equilibrium", "machine", "default",
+                  "settings", "roles", "mixed", "base", "plugin")
+NAME_PATTERN = re.compile(r"[a-z][a-z0-9_]*")
 __all__ = ["ENTRY_POINT_GROUP", "ControllerKindError", "UnknownKindError", "assignment",
            "assignment_kinds",
            "controller_class", "kind_label", "kind_names", "plant_scenario", "refresh",
@@ -96,6 +102,10 @@ def controller_class(name: str) -> type:
     settings schema, role; that it subclasses aec_node.base.LocalController is checked by
     make_controller, which imports the base class)."""
     ep = _entry_point(name)
+    if name in RESERVED_NAMES or not NAME_PATTERN.fullmatch(name):
+        raise ControllerKindError(f"controller kind {name!r} ({ep.value}, {_distribution(ep)}):"
+                                  f" a kind's name is lower case letters, digits and _, not "
+                                  f"one of {RESERVED_NAMES}")
     try:
         cls = ep.load()
     except Exception as exc:  # an installed package's import error: say whose

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from aec_node import kinds
+from aec_node import settings as settings_module
 from aec_node.controllers import make_controller
 from aec_node.settings import settings_from_dict
 from spm_analysis import screen
@@ -49,6 +50,12 @@ def test_the_built_in_kinds_are_registered_like_any_other():
         assert cls.kind == name
         expected = controller_kinds.BUILTIN_ROLES[name] == controller_kinds.REPLACES_EXCITER
         assert cls.replaces_exciter is expected
+
+
+def test_a_kind_cannot_take_a_settings_group_or_scenario_key_as_its_name():
+    assert set(settings_module._GROUPS) - {"aec", "rnc"} <= set(kinds.RESERVED_NAMES)
+    assert {"kind", "machine", "default", "settings", "roles", "mixed"} <= set(
+        kinds.RESERVED_NAMES)
 
 
 def test_an_unknown_kind_lists_the_installed_ones():
