@@ -56,7 +56,7 @@ assert tuple(BUILTIN_CLASSES) == BUILTIN_KINDS
 # names a kind cannot take: the parameters file's groups (aec_node.settings), the scenario's
 # controllers keys, the label of a run of several kinds
 RESERVED_NAMES = ("kind", "estimator", "ekf", "guard", "equilibrium", "machine", "default",
-                  "settings", "roles", "mixed", "base", "plugin")
+                  "settings", "roles", "mixed", "base", "plugin", "limit")
 NAME_PATTERN = re.compile(r"[a-z][a-z0-9_]*")
 __all__ = ["ENTRY_POINT_GROUP", "ControllerKindError", "UnknownKindError", "assignment",
            "assignment_kinds",
