@@ -431,7 +431,7 @@ class SimulatorNode(Node):
 
     def publish_new_events(self) -> None:
         for t, ev in self.sim.applied_events[self.events_published:]:
-            msg = event_message(event_record(t, ev))
+            msg = event_message(event_record(t, ev, self.sim.machine_buses))
             self.publish_recorded(self.events_pub, interface.EVENTS, msg)
             self.get_logger().info(f"event: {msg.description}")
         self.events_published = len(self.sim.applied_events)

@@ -6,15 +6,28 @@
                                                   (ANDES Fault defaults: xf = 1e-4, rf = 0)
   fault_clear   {t, bus}                          removes the fault shunt at the bus
   load_shed     {t, bus, fraction}                drops that fraction of the bus's present load
+  gen_trip      {t, machine}                      opens the unit's breaker: machine is its
+                                                  1-based index (or "machine_NN"), as everywhere
+                                                  outside the numerics (spm_sim.interface)
 `circuit` counts the parallel branches between the two buses in table order (1-based).
+
+A tripped unit (SPMModel.trip) injects no current into the network (its stator current is
+zero) and its states are frozen at their values at the trip, exciter states included (ANDES's
+semantics for a device toggled off: its differential equations are multiplied by u = 0).
+Its rows of the DAE then read dx/dt = 0 and it drops out of the network equations, so the rest
+of the system is exactly the network without that injection. There is no gen_restore: closing
+the breaker again would need a synchronizing check (the frozen rotor angle is out of phase with
+the drifting network by then), which the model does not have.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from spm_sim.case import Case
+from spm_sim.interface import MachineId
 from spm_sim.loads import LoadModel
 from spm_sim.network import NetworkState
 from spm_sim.trajectory import EventRecord
@@ -26,6 +39,7 @@ EVENT_FIELDS: dict[str, dict[str, tuple[type, ...]]] = {
     "bus_fault": {"bus": (int,), "r": (int, float), "x": (int, float)},
     "fault_clear": {"bus": (int,)},
     "load_shed": {"bus": (int,), "fraction": (int, float)},
+    "gen_trip": {"machine": (int, str)},
 }
 REQUIRED_FIELDS = {
     "line_outage": ("from_bus", "to_bus"),
@@ -33,6 +47,7 @@ REQUIRED_FIELDS = {
     "bus_fault": ("bus",),
     "fault_clear": ("bus",),
     "load_shed": ("bus", "fraction"),
+    "gen_trip": ("machine",),
 }
 FAULT_R_DEFAULT = 0.0
 FAULT_X_DEFAULT = 1.0e-4
@@ -57,10 +72,16 @@ def branch_row(case: Case, from_bus: int, to_bus: int, circuit: int = 1) -> int:
     return int(rows[circuit - 1])
 
 
-def apply_event(ev: Event, case: Case, net: NetworkState, loads: LoadModel) -> None:
-    """Change the network/loads as the event says (the caller rebuilds Ybus and re-solves)."""
+def apply_event(ev: Event, case: Case, net: NetworkState, loads: LoadModel,
+                trip: Callable[[int], None] | None = None) -> None:
+    """Change the network/loads as the event says (the caller rebuilds Ybus and re-solves);
+    gen_trip calls trip(0-based machine position) (the simulator's: SPMModel.trip)."""
     p = ev.params
-    if ev.kind in ("line_outage", "line_restore"):
+    if ev.kind == "gen_trip":
+        if trip is None:
+            raise ValueError("gen_trip needs the simulator's trip of a unit")
+        trip(MachineId.parse(p["machine"]).position)
+    elif ev.kind in ("line_outage", "line_restore"):
         row = branch_row(case, p["from_bus"], p["to_bus"], p.get("circuit", 1))
         net.set_branch(row, ev.kind == "line_restore")
     elif ev.kind == "bus_fault":
@@ -75,10 +96,17 @@ def apply_event(ev: Event, case: Case, net: NetworkState, loads: LoadModel) -> N
         raise ValueError(f"unknown event kind '{ev.kind}'")
 
 
-def event_record(t: float, ev: Event) -> EventRecord:
+def event_record(t: float, ev: Event, machine_buses=None) -> EventRecord:
     """The record of an applied event (spm_msgs/ScenarioEvent's fields): value = the fault
-    impedance magnitude |r + jx| or the shed fraction, NaN for line events."""
+    impedance magnitude |r + jx|, the shed fraction, or (gen_trip) the tripped unit's 1-based
+    index with bus = its bus (machine_buses: each machine's bus number, 0 if not given); NaN
+    for line events."""
     p = ev.params
+    if ev.kind == "gen_trip":
+        j = MachineId.parse(p["machine"])
+        bus = int(machine_buses[j.position]) if machine_buses is not None else 0
+        return EventRecord(t=float(t), kind=ev.kind, bus=bus, from_bus=0, to_bus=0,
+                           value=float(j), description=ev.describe())
     if ev.kind == "bus_fault":
         value = math.hypot(p.get("r", FAULT_R_DEFAULT), p.get("x", FAULT_X_DEFAULT))
     else:

@@ -20,7 +20,8 @@ Schema (docs/design.md), every error names the file, the key and what is expecte
                                  kind replaces the IEEE exciter with exciter_input
                                  controller_es (filled from the kinds' classes by
                                  aec_node.kinds.plant_scenario)
-  events: [ {t, kind, ...} ]     spm_sim.events; 0 < t <= t_end
+  events: [ {t, kind, ...} ]     spm_sim.events; 0 < t <= t_end; gen_trip's machine a
+                                 1-based index or machine_NN, each unit tripped at most once
   solver: {tol, max_iter, max_angle_deviation}   optional (spm_sim.simulator)
   runtime: {...}                 runtime-only keys, passed through untouched
   measurement: {...}             sensors: noise, quantization, latency, drops (spm_sim.sensors);
@@ -308,6 +309,7 @@ def _events(src: Path, evs: object, case, t_end: float) -> list[Event]:
     if not isinstance(evs, list):
         raise _err(src, "events", "expected a list of {t, kind, ...} mappings")
     out = []
+    tripped: set[int] = set()  # gen_trip: units already tripped (there is no restore)
     for i, e in enumerate(evs):
         key = f"events[{i}]"
         if not isinstance(e, dict):
@@ -343,6 +345,8 @@ def _events(src: Path, evs: object, case, t_end: float) -> list[Event]:
                 branch_row(case, params["from_bus"], params["to_bus"], params.get("circuit", 1))
             except ValueError as exc:
                 raise _err(src, key, str(exc)) from exc
+        if kind == "gen_trip":
+            params["machine"] = _trip_machine(src, key, params["machine"], case, tripped)
         if kind == "load_shed" and not 0.0 < params["fraction"] <= 1.0:
             raise _err(src, f"{key}.fraction", f"expected 0 < fraction <= 1, got "
                        f"{params['fraction']}")
@@ -353,6 +357,24 @@ def _events(src: Path, evs: object, case, t_end: float) -> list[Event]:
         out.append(Event(t=t, kind=kind, params=params))
     out.sort(key=lambda ev: ev.t)  # stable: same-time events keep file order
     return out
+
+
+def _trip_machine(src: Path, key: str, value: object, case, tripped: set[int]) -> int:
+    """A gen_trip's machine as its 1-based index: 1..number of in-service units, each tripped
+    once, and never every unit (nothing would be left to hold the network's voltages)."""
+    n_units = int((case.gen["GEN_STATUS"] > 0).sum())
+    try:
+        j = int(MachineId.parse(value).check(n_units))
+    except (ValueError, TypeError, AttributeError):
+        raise _err(src, f"{key}.machine", f"expected a machine index 1..{n_units} (or "
+                   f"machine_NN), got {value!r}") from None
+    if j in tripped:
+        raise _err(src, f"{key}.machine", f"machine {j} is tripped twice (there is no "
+                   f"gen_restore)")
+    tripped.add(j)
+    if len(tripped) == n_units:
+        raise _err(src, key, f"every one of the {n_units} units would be tripped")
+    return j
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -22,7 +22,8 @@ Divergence (SimulationDiverged(t, machines, reason); machines 0-based):
 - loss of synchronism: some machine's rotor angle deviates from the centre of inertia
   δ_COI = Σ H_j δ_j / Σ H_j by more than `max_angle_deviation` (default π rad; scenario key
   solver.max_angle_deviation), checked after every solver step; machines = those beyond it,
-  largest deviation first;
+  largest deviation first. Units tripped by a gen_trip event are left out of both the sums
+  and the test (their frozen angle is not held to the network's any more);
 - Newton failure (trapezoid or algebraic re-solve) or a non-finite state: machines = the five
   largest COI deviations.
 The simulator then keeps its last good state (no NaN reaches the outputs) and refuses to
@@ -279,7 +280,12 @@ class Simulator:
         f = self.case.branch["F_BUS"].astype(int)
         t = self.case.branch["T_BUS"].astype(int)
         parts += [f"line_out@{f[r]}-{t[r]}" for r in out]
+        parts += [f"gen_trip@{name}" for name in machine_names(self.tripped_machines())]
         return ",".join(parts)
+
+    def tripped_machines(self) -> list[int]:
+        """0-based indices of the units a gen_trip event has taken out."""
+        return np.flatnonzero(~self.model.online).tolist()
 
     # -- stepping -----------------------------------------------------------------------
     def advance(self, u: np.ndarray | None = None) -> None:
@@ -340,9 +346,11 @@ class Simulator:
         if self.model.groups:
             changed = False
             ifd = self._outputs_at(x, y)["ifd"]
+            frozen = self.model.frozen_states
             for grp in self.model.groups:
                 sl = slice(grp.offset, grp.offset + grp.bank.n_states)
                 xc = grp.bank.clamp(x[sl], ifd[grp.units])
+                xc = np.where(frozen[sl], x[sl], xc)  # a tripped unit's states stay put
                 if not np.array_equal(xc, x[sl]):
                     x[sl] = xc
                     changed = True
@@ -351,7 +359,7 @@ class Simulator:
         return x, y, f
 
     def _apply(self, ev: Event, x, y):
-        apply_event(ev, self.case, self.net, self.loads)
+        apply_event(ev, self.case, self.net, self.loads, trip=lambda j: self.model.trip(j, x))
         self.model.set_network(self.net.ybus())
         self.solver.invalidate()
         y = self.solver.solve_algebraic(x, y)
@@ -361,9 +369,11 @@ class Simulator:
         return x, y, self.model.residual(x, y)[0]
 
     def _coi_deviation(self, x: np.ndarray) -> np.ndarray:
+        """δ_j - δ_COI over the units in service (0 for tripped ones)."""
         delta = x[: self.m]
-        h = self.machines.H
-        return delta - np.sum(h * delta) / np.sum(h)
+        on = self.model.online
+        h = self.machines.H * on
+        return np.where(on, delta - np.sum(h * delta) / np.sum(h), 0.0)
 
     def _check_synchronism(self, x: np.ndarray, t: float) -> None:
         if not np.all(np.isfinite(x)):
@@ -424,6 +434,7 @@ def run(scenario: Scenario | str, controller: Controller | None = None,
     metadata = RunMetadata(scenario_name=sc.name, scenario_yaml=source_text,
                            controller_kind=controller_kind, software_version=software_version())
     return rec.trajectory(sim.bus_numbers, sim.machine_buses, metadata=metadata, info=info,
-                          events=[event_record(t, ev) for t, ev in sim.applied_events],
+                          events=[event_record(t, ev, sim.machine_buses)
+                                  for t, ev in sim.applied_events],
                           diverged=diverged, final_state="diverged" if diverged else "done",
                           final_message=diverged["reason"] if diverged else "")

@@ -6,6 +6,13 @@ balance in rectangular coordinates (algebraic y = [V_r; V_i] of every bus).
 with Y the lossy Π-model Ybus incl. constant-impedance loads and fault shunts, in real form
 [[G, -B], [B, G]]. Residual and Jacobian are assembled vectorized over machines; the
 Jacobian's sparsity pattern is fixed between network changes.
+
+A tripped unit (trip(j), the gen_trip event: its breaker open) has zero stator current, so it
+drops out of C I_gen, and all its states (δ, ω, E'_d, E'_q and its exciter's) are frozen:
+their rows read dx/dt = 0 (Jacobian rows zero, so the trapezoid's iteration matrix has an
+identity row there). Its outputs: P_e = Q_e = 0, I_fd = E'_q (no stator current), E_fd held
+at its value at the trip; V_t and θ_t are those of the bus it was connected to (the network
+side of its open breaker).
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from spm_sim.exciters import ExciterBank
+from spm_sim.interface import MachineId
 from spm_sim.loads import LoadModel
 from spm_sim.machines import MachineBank, StatorQuantities
 from spm_sim.network import real_current_matrix
@@ -68,6 +76,10 @@ class SPMModel:
         for grp in self.groups:
             self.has_bank[grp.units] = True
         self.bus = machines.bus_rows
+        self.online = np.ones(m, dtype=bool)  # False: tripped (trip)
+        self._on = np.ones(m)  # online as 0/1 weights of the injections
+        self._frozen = np.zeros(self.nx, dtype=bool)  # states of tripped units
+        self._efd_held = np.zeros(m)  # E_fd of a tripped unit at its trip
         self._arange_m = np.arange(m)
         self._arange_n = np.arange(self.nx + self.ny)
         self._pattern: tuple | None = None
@@ -83,6 +95,27 @@ class SPMModel:
         self._y_vals = coo.data
         self._pattern = None
 
+    def trip(self, j: int, x: np.ndarray) -> None:
+        """Open unit j's (0-based) breaker at the state x: no current into the network from
+        now on, its states (machine and exciter) frozen where they are."""
+        if not self.online[j]:
+            raise ValueError(f"{MachineId.from_position(j).name} is already tripped")
+        self._efd_held[j] = self.efd(x)[j]
+        self.online[j] = False
+        self._on[j] = 0.0
+        m = self.m
+        self._frozen[[j, m + j, 2 * m + j, 3 * m + j]] = True
+        for grp in self.groups:
+            k = np.flatnonzero(grp.units == j)
+            if len(k):
+                lo, hi = grp.bank.state_offsets[k[0]], grp.bank.state_offsets[k[0] + 1]
+                self._frozen[grp.offset + lo: grp.offset + hi] = True
+
+    @property
+    def frozen_states(self) -> np.ndarray:
+        """Per state of x: it belongs to a tripped unit (held constant)."""
+        return self._frozen
+
     # -- helpers ------------------------------------------------------------------------
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         m = self.m
@@ -94,7 +127,16 @@ class SPMModel:
     def stator(self, x: np.ndarray, y: np.ndarray) -> StatorQuantities:
         delta, _, ed, eq = self.split(x)
         vr, vi = self.terminal(y)
-        return self.mach.stator(delta, ed, eq, vr, vi)
+        return self._stator(delta, ed, eq, vr, vi)
+
+    def _stator(self, delta, ed, eq, vr, vi) -> StatorQuantities:
+        """The machines' stator quantities, zero current for tripped units."""
+        st = self.mach.stator(delta, ed, eq, vr, vi)
+        if not self.online.all():
+            on = self._on
+            for name in ("i_d", "i_q", "pe", "qe", "ir", "ii"):
+                setattr(st, name, getattr(st, name) * on)
+        return st
 
     def efd(self, x: np.ndarray) -> np.ndarray:
         if self.exciter_input == "none" or self.mach.classical:
@@ -102,6 +144,8 @@ class SPMModel:
         efd = self.efd0 + self.u
         for grp in self.groups:
             efd[grp.units] = grp.bank.efd(x[grp.offset: grp.offset + grp.bank.n_states])
+        if not self.online.all():
+            efd = np.where(self.online, efd, self._efd_held)
         return efd
 
     # -- DAE ----------------------------------------------------------------------------
@@ -110,7 +154,7 @@ class SPMModel:
         delta, omega, ed, eq = self.split(x)
         vr_all, vi_all = y[:nb], y[nb:]
         vr, vi = vr_all[self.bus], vi_all[self.bus]
-        st = self.mach.stator(delta, ed, eq, vr, vi)
+        st = self._stator(delta, ed, eq, vr, vi)
         efd = self.efd(x)
         f = np.empty(self.nx)
         f[:m], f[m:2 * m], f[2 * m:3 * m], f[3 * m:4 * m] = self.mach.derivatives(
@@ -122,6 +166,8 @@ class SPMModel:
                 sl = slice(grp.offset, grp.offset + grp.bank.n_states)
                 u_ = grp.units
                 f[sl] = grp.bank.derivatives(x[sl], vt[u_], self.u[u_], ifd[u_])
+        if not self.online.all():
+            f[self._frozen] = 0.0
         g = self.ymat @ y
         g[:nb] -= np.bincount(self.bus, weights=st.ir, minlength=nb)
         g[nb:] -= np.bincount(self.bus, weights=st.ii, minlength=nb)
@@ -212,11 +258,12 @@ class SPMModel:
         # network rows: g = Y V - C I_gen + I_load
         r_re = nx + self.bus
         r_im = nx + nb + self.bus
+        on = self._on  # a tripped unit injects nothing
         for col, kr, ki in ((i_dl, "ir_delta", "ii_delta"), (i_ed, "ir_ed", "ii_ed"),
                             (i_eq, "ir_eq", "ii_eq"), (c_vr, "ir_vr", "ii_vr"),
                             (c_vi, "ir_vi", "ii_vi")):
-            add(r_re, col, -p[kr])
-            add(r_im, col, -p[ki])
+            add(r_re, col, -p[kr] * on)
+            add(r_im, col, -p[ki] * on)
         add(self._y_rows, self._y_cols, self._y_vals)
         if self.loads.has_nonlinear:
             b = self.loads.nl_buses
@@ -225,7 +272,10 @@ class SPMModel:
             add(nx + b, nx + nb + b, dri)
             add(nx + nb + b, nx + b, dir_)
             add(nx + nb + b, nx + nb + b, dii)
-        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        rows_, cols_, vals_ = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        if not self.online.all():  # frozen states: dx/dt = 0 whatever x and y
+            vals_[self._frozen[np.minimum(rows_, nx - 1)] & (rows_ < nx)] = 0.0
+        return rows_, cols_, vals_
 
     def begin_step(self, x: np.ndarray, y: np.ndarray) -> None:
         """The exciter banks' non-windup limits at the start of a step (bank.box_limits: the
@@ -241,6 +291,7 @@ class SPMModel:
         for grp in self.groups:
             sl = slice(grp.offset, grp.offset + grp.bank.n_states)
             lo[sl], hi[sl] = grp.bank.box_limits(ifd[grp.units])
+        lo[self._frozen], hi[self._frozen] = -np.inf, np.inf  # frozen, not limited
         self._limits = (lo, hi)
 
     def project(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:

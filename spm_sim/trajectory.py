@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from spm_sim.interface import MachineId
+
 BUS_FIELDS = ("bus_v", "bus_theta")
 MACHINE_FIELDS = ("delta", "omega", "p_e", "q_e", "e_q_prime", "e_d_prime", "e_fd", "u")
 
@@ -151,6 +153,21 @@ class Trajectory:
             return None, None
         times = sorted(e.t for e in self.events)
         return times[0], times[-1]
+
+    def trips(self) -> dict[int, float]:
+        """0-based machine -> time of its gen_trip event (its record's value is the unit's
+        1-based index, spm_sim.events.event_record)."""
+        return {MachineId(round(float(e.value))).position: float(e.t) for e in self.events
+                if e.kind == "gen_trip" and np.isfinite(e.value) and e.value >= 1}
+
+    def machines_online(self) -> np.ndarray:
+        """(n, m) bool: machine j is in service at sample k (False from its gen_trip's time
+        on: a sample at the event's time shows the state just after it)."""
+        online = np.ones((len(self.t), self.n_machines), dtype=bool)
+        for j, t_trip in self.trips().items():
+            if 0 <= j < self.n_machines:
+                online[self.t >= t_trip - 1e-9, j] = False
+        return online
 
     # -- derived per-machine quantities ---------------------------------------------------
     @property
