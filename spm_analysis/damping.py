@@ -237,24 +237,34 @@ def envelope_decay_rate(t: np.ndarray, y: np.ndarray, window_s: float = 1.0,
     return float(np.polyfit(centres, logs, 1)[0])
 
 
-def centre_of_inertia(x: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Σ_j w_j x_j / Σ_j w_j per sample (x: (n, m), weights: (m,), e.g. inertia constants)."""
+def centre_of_inertia(x: np.ndarray, weights: np.ndarray,
+                      online: np.ndarray | None = None) -> np.ndarray:
+    """Σ_j w_j x_j / Σ_j w_j per sample (x: (n, m), weights: (m,), e.g. inertia constants);
+    online (n, m) bool: only the machines in service at each sample (a unit a gen_trip took
+    out is no part of the centre of inertia from then on)."""
     x = _as_channels(x)
     w = np.asarray(weights, dtype=float)
     if w.shape != (x.shape[1],) or not np.all(w > 0):
         raise ValueError(f"weights must be {x.shape[1]} positive values")
-    return x @ w / w.sum()
+    if online is None or np.all(online):
+        return x @ w / w.sum()
+    wk = np.where(online, w, 0.0)
+    return np.sum(np.where(online, x, 0.0) * wk, axis=1) / wk.sum(axis=1)
 
 
-def coi_relative(x: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """x_j - x_COI per sample: the part of x that the machines do against each other."""
+def coi_relative(x: np.ndarray, weights: np.ndarray,
+                 online: np.ndarray | None = None) -> np.ndarray:
+    """x_j - x_COI per sample: the part of x that the machines do against each other (0 for
+    a machine out of service at that sample, see centre_of_inertia)."""
     x = _as_channels(x)
-    return x - centre_of_inertia(x, weights)[:, None]
+    rel = x - centre_of_inertia(x, weights, online)[:, None]
+    return rel if online is None else np.where(online, rel, 0.0)
 
 
-def max_coi_angle_deviation(delta: np.ndarray, weights: np.ndarray) -> float:
-    """max over samples and machines of |δ_j - δ_COI| (rad)."""
-    return float(np.max(np.abs(coi_relative(delta, weights))))
+def max_coi_angle_deviation(delta: np.ndarray, weights: np.ndarray,
+                            online: np.ndarray | None = None) -> float:
+    """max over samples and machines in service of |δ_j - δ_COI| (rad)."""
+    return float(np.max(np.abs(coi_relative(delta, weights, online))))
 
 
 def synchronized(delta: np.ndarray, weights: np.ndarray, limit: float = math.pi) -> bool:
@@ -290,6 +300,7 @@ def damping_summary(t: np.ndarray, speed: np.ndarray, delta: np.ndarray,
                     weights: np.ndarray, t_start: float, band: float | None = None,
                     relative_band: float = 0.05, f_band: tuple[float, float] = (0.1, 3.0),
                     significant: float = 0.05, sync_limit: float = math.pi,
+                    online: np.ndarray | None = None,
                     **pencil_options: object) -> DampingSummary:
     """Modes, settling and synchronism of a run from its machine speeds and angles.
 
@@ -297,18 +308,22 @@ def damping_summary(t: np.ndarray, speed: np.ndarray, delta: np.ndarray,
     inertia constants; the modal fit and the settling time use the COI-relative speeds from
     t_start (the last event) on. A mode counts as significant if its amplitude is at least
     `significant` times the dominant one's; `slowest_zeta` is the least damped of those.
+    online (n, m) bool: the machines in service (centre_of_inertia); a machine out of
+    service anywhere in the window is left out of the fit and the settling time.
     """
     t = np.asarray(t, dtype=float)
-    rel = coi_relative(speed, weights)
+    rel = coi_relative(speed, weights, online)
     after = t >= t_start - 1e-12
     ta, ya = t[after], rel[after]
+    if online is not None:
+        ya = ya[:, np.all(np.asarray(online)[after], axis=0)]
     fit = matrix_pencil(ta, ya, **pencil_options)  # type: ignore[arg-type]
     in_band = fit.oscillatory(*f_band)
     dom = in_band[0] if in_band else None
     sig = tuple(m for m in in_band if dom and m.amplitude >= significant * dom.amplitude)
     slow = min(sig, key=lambda m: m.zeta) if sig else None
     width = relative_band * float(np.max(np.abs(ya))) if band is None else float(band)
-    max_dev = max_coi_angle_deviation(delta, weights)
+    max_dev = max_coi_angle_deviation(delta, weights, online)
     nan = math.nan
     return DampingSummary(
         t_start=float(t_start), sigma_env=envelope_decay_rate(ta, ya),

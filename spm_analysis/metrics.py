@@ -53,9 +53,15 @@ def deviation(x: np.ndarray, ref: np.ndarray | float | None = None) -> np.ndarra
     return arr - x0
 
 
-def mean_abs_error(x: np.ndarray, ref: np.ndarray | float | None = None) -> np.ndarray:
-    """(1/N) Σ_channels |x(t) - x_0|, a series over time."""
-    return np.mean(np.abs(deviation(x, ref)), axis=1)
+def mean_abs_error(x: np.ndarray, ref: np.ndarray | float | None = None,
+                   online: np.ndarray | None = None) -> np.ndarray:
+    """(1/N) Σ_channels |x(t) - x_0|, a series over time; online (n, channels) bool: the
+    mean over the channels in service at each sample only (a tripped unit's)."""
+    err = np.abs(deviation(x, ref))
+    if online is None or np.all(online):
+        return np.mean(err, axis=1)
+    on = np.asarray(online, dtype=bool)
+    return np.sum(np.where(on, err, 0.0), axis=1) / np.maximum(on.sum(axis=1), 1)
 
 
 def s_omega_n(omega: np.ndarray, omega_s: float = OMEGA_S) -> np.ndarray:

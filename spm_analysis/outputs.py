@@ -27,14 +27,18 @@ class OutputSeries:
 
 
 def run_outputs(run: Trajectory, omega_s: float = OMEGA_S) -> dict[str, OutputSeries]:
-    """S_ω_j = ω_j/ω_s (reference 0), bus V, Q_e, E_fd (reference: first sample)."""
+    """S_ω_j = ω_j/ω_s (reference 0), bus V, Q_e, E_fd (reference: first sample). The
+    machines' mean errors are over the units in service at each sample: a unit tripped by a
+    gen_trip event (its Q_e drops to 0, its ω and E_fd are frozen) is left out from its trip
+    on (Trajectory.machines_online); the bus voltages keep every bus."""
+    online = run.machines_online()
     raw = {
-        "s_omega": (relative_speed(run.omega, omega_s), np.zeros(run.n_machines)),
-        "v_t": (run.bus_v, run.bus_v[0]),
-        "q_e": (run.q_e, run.q_e[0]),
-        "e_fd": (run.e_fd, run.e_fd[0]),
+        "s_omega": (relative_speed(run.omega, omega_s), np.zeros(run.n_machines), online),
+        "v_t": (run.bus_v, run.bus_v[0], None),
+        "q_e": (run.q_e, run.q_e[0], online),
+        "e_fd": (run.e_fd, run.e_fd[0], online),
     }
     return {
-        name: OutputSeries(name, run.t, x, ref, mean_abs_error(x, ref))
-        for name, (x, ref) in raw.items()
+        name: OutputSeries(name, run.t, x, ref, mean_abs_error(x, ref, on))
+        for name, (x, ref, on) in raw.items()
     }

@@ -3,7 +3,10 @@
 - Damping (spm_analysis.damping.damping_summary): modes, envelope decay rate σ_env and
   settling time of the machines' speeds relative to their centre of inertia (COI), from the
   last event on; needs at least MIN_DAMPING_WINDOW_S of free response. COI weights: the
-  inertia constants H of the machine data the run's scenario names.
+  inertia constants H of the machine data the run's scenario names. A unit tripped by a
+  gen_trip event is left out of the COI, the damping and the synchronism measures from its
+  trip on (Trajectory.machines_online): its frozen rotor would otherwise drift away from the
+  COI, whose frequency itself drifts after a trip (no governors).
 - Synchronism: the largest |δ_j - δ_COI| over the run, against π (the simulator's own
   loss-of-synchronism test).
 - Time means over the run of the paper's mean errors S_ω^n, V_t^n, Q_e^n, E_fd^n (Q_e^n and
@@ -62,7 +65,8 @@ def run_damping(run: Trajectory, n_finite: int, weights: np.ndarray
                       f"(needs {MIN_DAMPING_WINDOW_S:g} s)")
     try:
         return damping_summary(t, run.omega[:n_finite], run.delta[:n_finite], weights,
-                               t_start, relative_band=SETTLING_BAND, sync_limit=SYNC_LIMIT), None
+                               t_start, relative_band=SETTLING_BAND, sync_limit=SYNC_LIMIT,
+                               online=run.machines_online()[:n_finite]), None
     except ValueError as exc:  # e.g. snapshots missing: not uniformly sampled
         return None, f"damping not estimated: {exc}"
 
@@ -71,7 +75,8 @@ def max_angle_deviation(run: Trajectory, n_finite: int, weights: np.ndarray) -> 
     """max |δ_j - δ_COI| over the finite part of the run, rad."""
     if n_finite < 1:
         return math.nan
-    return max_coi_angle_deviation(run.delta[:n_finite], weights)
+    return max_coi_angle_deviation(run.delta[:n_finite], weights,
+                                   run.machines_online()[:n_finite])
 
 
 def time_means(run: Trajectory, n_finite: int) -> dict[str, float]:

@@ -347,7 +347,8 @@ def fixed_clearing_measures(task: ScreenTask, traj: Trajectory) -> dict[str, Any
         "t_loss": d["t"] if d else math.nan,
         "loss_machines": ",".join(machine_names(d["machines"][:5])) if d else "",
         "loss_reason": d["reason"] if d else "",
-        "max_angle_dev_deg": math.degrees(max_coi_angle_deviation(traj.delta[:n], weights)),
+        "max_angle_dev_deg": math.degrees(max_coi_angle_deviation(
+            traj.delta[:n], weights, traj.machines_online()[:n])),
     }
     damping = None
     if d is None:
