@@ -215,12 +215,16 @@ def write_report(out: Path, rows: list[dict[str, Any]], definition: dict[str, An
         f"Made by `{definition['command']}`. {definition['contingencies']} contingencies × "
         f"{len(definition['controllers'])} controller kinds ({kind_names}); "
         f"controllers' parameters: `{Path(definition['params_file']).name}`.", "",
-        f"Each contingency starts at {opt['t_start']:g} s. The damping run clears a fault "
-        f"{1e3 * opt['t_clear']:g} ms later and runs to {opt['t_end']:g} s. "
+        f"Each contingency starts at {opt['t_start']:g} s. The damping run "
+        + (f"clears a fault {1e3 * opt['t_clear']:g} ms later and "
+           if any(r["is_fault"] for r in rows) else "")
+        + f"runs to {opt['t_end']:g} s. "
         + (f"The critical clearing time (CCT) is bisected in [{1e3 * opt['cct_bracket'][0]:g}, "
            f"{1e3 * opt['cct_bracket'][1]:g}] ms to {1e3 * tol:g} ms, a run counting as stable "
            f"if no rotor angle leaves the centre of inertia by more than π before "
-           f"{opt['cct_t_end']:g} s. " if opt["cct"] else "No CCT search. ")
+           f"{opt['cct_t_end']:g} s. " if faults else
+           "No CCT search. " if opt["cct"] is False else "")
+        + _no_clearing_note(rows)
         + "Definitions and defaults: docs/screening.md.", "",
     ]
     if engine.get("submitted"):
@@ -285,6 +289,20 @@ def write_report(out: Path, rows: list[dict[str, Any]], definition: dict[str, An
         {k: {kk: vv for kk, vv in c.items() if kk != "diff"} for k, c in comparisons.items()},
         indent=1, default=str) + "\n")
     return path
+
+
+def _no_clearing_note(rows: list[dict[str, Any]]) -> str:
+    """The contingencies without a clearing event (a unit or line trip, a load step): no
+    fault to clear, so no CCT."""
+    ids = {r["contingency"] for r in rows if not r["is_fault"]}
+    if not ids:
+        return ""
+    which = ("None of these contingencies is a fault that is cleared"
+             if len(ids) == len({r["contingency"] for r in rows}) else
+             f"{len(ids)} of these contingencies have no clearing event")
+    return (f"{which}: with nothing to clear, the critical clearing time does not apply "
+            f"and is not searched (CCT columns empty); their damping run is the "
+            f"disturbance from t_start on. ")
 
 
 def verdict(comparisons: dict[str, dict], tol: float, definition: dict) -> list[str]:

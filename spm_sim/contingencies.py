@@ -18,6 +18,11 @@ a row index, so they do not change when a case's tables are reordered):
                of the network is left out and listed with the reason (skipped)
   load-steps   a step down of LOAD_STEP_FRACTION of every load bus's load (the load_shed
                event; no clearing, so no CCT): ``load_step:<bus>``
+  gen-trip     the trip of every in-service unit (the gen_trip event: its breaker opens,
+               no clearing, so no CCT): ``gen_trip:<bus>:<k>``, the k-th unit at that bus in
+               generator-table order (the event names the unit by its 1-based machine
+               index); a unit whose loss would leave its part of the network without a unit
+               is left out and listed with the reason (skipped)
 A contingency file (YAML) lists the user's own:
 
     contingencies:
@@ -46,6 +51,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from spm_sim.case import Case, load_case, resolve_case_dir
+from spm_sim.interface import MachineId
 from spm_sim.scenario import Scenario, ScenarioError
 
 LOAD_STEP_FRACTION = 0.2  # load-steps: the share of a bus's load that is dropped
@@ -64,7 +70,7 @@ class ContingencyError(ValueError):
 @dataclass(frozen=True)
 class Contingency:
     id: str
-    kind: str  # the set it comes from: bus-faults | n-1 | load-steps | file
+    kind: str  # the set it comes from: bus-faults | n-1 | load-steps | gen-trip | file
     start: tuple[dict, ...]
     clear: tuple[dict, ...] = ()
     description: str = ""
@@ -195,7 +201,39 @@ def load_steps(case: Case) -> ContingencySet:
         for b in buses])
 
 
-GENERATED_SETS = {"bus-faults": bus_faults, "n-1": n_minus_1, "load-steps": load_steps}
+def gen_trips(case: Case) -> ContingencySet:
+    units = np.flatnonzero(case.gen["GEN_STATUS"] > 0)  # machine j + 1 is units[j]
+    buses = case.gen["GEN_BUS"][units].astype(int)
+    labels = _network_parts(case)
+    part_of = {int(b): labels[k] for k, b in enumerate(case.bus_numbers.tolist())}
+    units_in_part = np.bincount([part_of[int(b)] for b in buses], minlength=labels.max() + 1)
+    contingencies, skipped, seen = [], [], {}
+    for j, (row, bus) in enumerate(zip(units.tolist(), buses.tolist(), strict=True)):
+        seen[bus] = seen.get(bus, 0) + 1
+        cid = f"gen_trip:{bus}:{seen[bus]}"
+        name = MachineId.from_position(j).name
+        if units_in_part[part_of[bus]] < 2:
+            skipped.append((cid, f"tripping {name} leaves its part of the network (bus {bus}) "
+                                 f"without a unit"))
+            continue
+        contingencies.append(Contingency(
+            id=cid, kind="gen-trip", start=({"kind": "gen_trip",
+                                                  "machine": int(MachineId.from_position(j))},),
+            description=f"trip of {name} at bus {bus} "
+                        f"({float(case.gen['PG'][row]):.0f} MW dispatched)"))
+    return ContingencySet("gen-trip", contingencies, skipped)
+
+
+def _network_parts(case: Case) -> np.ndarray:
+    """Per bus row, the label of its connected part of the in-service network."""
+    status = case.branch["BR_STATUS"] != 0
+    rows = case.bus_rows(case.branch["F_BUS"][status]), case.bus_rows(case.branch["T_BUS"][status])
+    graph = coo_matrix((np.ones(len(rows[0])), rows), shape=(case.n_bus, case.n_bus))
+    return connected_components(graph, directed=False)[1]
+
+
+GENERATED_SETS = {"bus-faults": bus_faults, "n-1": n_minus_1, "load-steps": load_steps,
+                  "gen-trip": gen_trips}
 
 
 # ----------------------------------------------------------------------------- from a file

@@ -66,6 +66,34 @@ def test_load_steps_drop_a_share_of_every_load_bus_and_have_no_clearing(base, ca
     assert c.events(0.2) == [{"t": 0.2, **c.start[0]}]
 
 
+def test_gen_trip_trips_every_unit_once_without_clearing(base, case118):
+    s = contingency_set("gen-trip", base)
+    assert len(s) == 54 and s.skipped == []
+    c = s.select(["gen_trip:10:1"]).contingencies[0]  # machine_05, 450 MW at bus 10
+    assert not c.is_fault and c.kind == "gen-trip"
+    assert c.events(0.2) == [{"t": 0.2, "kind": "gen_trip", "machine": 5}]
+    assert "machine_05" in c.description and "450 MW" in c.description
+    ids = [c.id for c in s.contingencies]
+    assert len(set(ids)) == len(ids)
+    assert [c.start[0]["machine"] for c in s.contingencies] == list(range(1, 55))
+
+
+def test_gen_trip_ids_name_buses_and_skip_a_unit_alone_in_its_island(case118):
+    import copy
+
+    from spm_sim.contingencies import gen_trips
+
+    case = copy.deepcopy(case118)
+    case.branch["BR_STATUS"][case.find_branches(9, 10)] = 0  # bus 10 and its unit alone
+    s = gen_trips(case)
+    assert dict(s.skipped) == {"gen_trip:10:1": "tripping machine_05 leaves its part of the "
+                                                "network (bus 10) without a unit"}
+    assert len(s) == 53
+    # two units at one bus are told apart by their order there
+    case.gen["GEN_BUS"][1] = case.gen["GEN_BUS"][0]
+    assert {"gen_trip:1:1", "gen_trip:1:2"} <= {c.id for c in gen_trips(case).contingencies}
+
+
 def _write(tmp_path, doc) -> str:
     p = tmp_path / "mine.yaml"
     p.write_text(doc if isinstance(doc, str) else yaml.safe_dump(doc))
@@ -97,6 +125,8 @@ def test_a_users_file_gives_its_contingencies_in_order(base, tmp_path):
      "bus 9999 does not exist"),
     ({"contingencies": [{"id": "a", "start": [
         {"kind": "line_outage", "from_bus": 1, "to_bus": 118}]}]}, "no branch 1-118"),
+    ({"contingencies": [{"id": "a", "start": [{"kind": "gen_trip", "machine": 60}]}]},
+     "machine index 1..54"),
     ({"contingencies": [{"id": "a", "start": [{"kind": "bus_fault", "bus": 1}]},
                         {"id": "a", "start": [{"kind": "bus_fault", "bus": 2}]}]},
      "appears twice"),

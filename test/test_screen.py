@@ -160,6 +160,24 @@ def test_the_command_screens_reports_and_a_rerun_computes_only_what_is_missing(t
     assert definition["engine"]["submitted"] == 2 and definition["engine"]["skipped"] == 2
 
 
+def test_a_unit_trip_is_screened_without_a_cct_and_without_the_tripped_unit(tmp_path):
+    # gen-trip: no clearing event, so no CCT; the tripped unit's frozen rotor (the COI's
+    # frequency drifts: no governors) is no part of the angle and damping measures
+    args = [SCENARIO, "--set", "gen-trip", "--controllers", "none,aec", "--out",
+            str(tmp_path), "--workers", "0", *OPTION_ARGS, "--only", "gen_trip:10:1"]
+    assert screen.main(args) == 0
+    rows = {r["controller"]: r for r in ResultStore(tmp_path / "results").read_rows()}
+    assert rows.keys() == {"none", "aec"}
+    for r in rows.values():
+        assert not r["error"] and not r["is_fault"] and r["stable"]
+        assert r["cct_runs"] == 0 and np.isnan(r["cct"]) and r["cct_censored"] == ""
+        assert np.isfinite(r["sigma_env"]) and np.isfinite(r["v_min_post"])
+        assert r["max_angle_dev_deg"] < 120.0  # with the frozen unit in: hundreds of °
+    report = (tmp_path / "report.md").read_text()
+    assert "critical clearing time does not apply and is not searched" in report
+    assert "clears a fault" not in report
+
+
 @pytest.mark.parametrize(("extra", "message"), [
     (["--set", "CONTINGENCIES"], "bus 4242 does not exist"),
     (["--set", "n-2"], "unknown contingency set 'n-2'"),
