@@ -192,7 +192,8 @@ def oracle_events(case: Any, events: list[Any]) -> list[dict]:
 
     bus_fault {bus, r, x} and fault_clear {bus} pass through (the product's defaults r = 0,
     x = 1e-4 are ANDES Fault's); line_outage / line_restore {from_bus, to_bus, circuit} become
-    the branch row (spm_sim.events.branch_row), which the oracle toggles.
+    the branch row (spm_sim.events.branch_row), which the oracle toggles; gen_trip {machine}
+    (1-based) becomes the 0-based machine whose synchronous generator the oracle toggles off.
     """
     from spm_sim.events import FAULT_R_DEFAULT, FAULT_X_DEFAULT, branch_row
 
@@ -211,6 +212,11 @@ def oracle_events(case: Any, events: list[Any]) -> list[dict]:
             row = branch_row(case, int(ev["from_bus"]), int(ev["to_bus"]),
                              int(ev.get("circuit", 1)))
             out.append({"kind": kind, "t": float(ev["t"]), "branch_row": row})
+        elif kind == "gen_trip":
+            from spm_sim.interface import MachineId
+
+            out.append({"kind": kind, "t": float(ev["t"]),
+                        "machine": MachineId.parse(ev["machine"]).position})
         else:
             raise ValueError(f"event kind {kind!r} has no ANDES counterpart in the oracle")
     return out

@@ -27,6 +27,9 @@ Input JSON (all powers/impedances per unit on ``base_mva`` unless said otherwise
       p2z = q2z = 1; ANDES converts at the power-flow voltage, Req = Ppf / v0^2)
   events: list of {kind: bus_fault, t, bus, r, x} | {kind: fault_clear, t, bus}
       | {kind: line_outage | line_restore, t, branch_row (0-based row of the branch table)}
+      | {kind: gen_trip, t, machine (0-based index into machines)}: a Toggle on the unit's
+      synchronous generator (GENCLS/GENROU u -> 0: its δ and ω equations are multiplied by
+      u, so they freeze, and its current injection into the network is multiplied by u)
   tds: {h, tf, tol, max_iter}  (fixed step: fixt = 1, shrinkt = 0)
   record_buses: bool (store bus V and angle time series; default true)
   compensate_line_regularization: bool (default true; see build_system)
@@ -163,7 +166,11 @@ def build_system(andes: Any, spec: dict) -> Any:
         # mpc2system adds one Line per branch row, in order; a Toggle negates the status
         line = ss.Line.idx.v[int(ev["branch_row"])]
         ss.add("Toggle", {"idx": f"T{k}", "model": "Line", "dev": line, "t": float(ev["t"])})
-    known = {"bus_fault", "fault_clear", "line_outage", "line_restore"}
+    trips = [e for e in events if e["kind"] == "gen_trip"]
+    for k, ev in enumerate(trips):
+        ss.add("Toggle", {"idx": f"TG{k}", "model": model, "dev": syn_idx[int(ev["machine"])],
+                          "t": float(ev["t"])})
+    known = {"bus_fault", "fault_clear", "line_outage", "line_restore", "gen_trip"}
     unsupported = {e["kind"] for e in events} - known
     if unsupported:
         raise ValueError(f"events not supported by the oracle: {sorted(unsupported)}")

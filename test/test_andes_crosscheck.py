@@ -19,7 +19,15 @@ Cases (CASES): constant-impedance loads with a three-phase fault at bus 30 (r = 
 x = 1e-4 pu: ANDES Fault's default and the product's) at 0.5 s, cleared at 0.6 s with the
 trip of line 30-38 (ANDES Toggle on the Line), at h = 10 ms and h = 1/120 s; the same with
 50 % Z + 50 % I loads; constant-power loads with the trip of line 38-65 (no fault: the
-product switches constant power to an impedance below 0.7 pu, ANDES's PQ does not in TDS).
+product switches constant power to an impedance below 0.7 pu, ANDES's PQ does not in TDS);
+constant-impedance loads with the trip of unit 5 (450 MW at bus 10: the product's gen_trip,
+ANDES's Toggle on its GENCLS). The trip semantics are the same in both: ANDES multiplies the
+GENCLS's δ and ω equations and its current injection by its status u, so at u = 0 its rotor
+is frozen and it injects nothing, which is what the product's SPMModel.trip does (the
+classical model's E' is constant anyway); the frozen unit's δ and ω are compared as well.
+Measured (gen trip): max |Δω| 1.1e-8 pu, max |Δ(δ_j - δ_1)| 3.3e-5° (on the frozen unit:
+ANDES's samples after the event lie 1e-7 s later, and the others' angles drift at several
+rad/s after the trip, so δ_1 moves ~7e-7 rad in that offset).
 One more case checks the two-axis machine equations (E'_d, E'_q dynamics and the paper's
 flipped d-axis) where ANDES has no two-axis model: the product's two-axis machines with
 constant E_fd against ANDES GENROU with sub-transient time constants of 0.2 ms (its
@@ -91,6 +99,10 @@ CASES = {
     "ZI-fault30-trip-h10ms": ({"load_model": ZIP_ZI}, "classical"),
     "P-trip38-65-h10ms": ({"load_model": ZIP_P, "events": [
         {"t": 0.5, "kind": "line_outage", "from_bus": 38, "to_bus": 65}]}, "classical"),
+    # a unit's breaker opens (gen_trip; ANDES: a Toggle on its GENCLS, u -> 0): machine_05,
+    # 450 MW at bus 10; no governors, so every speed drifts down together
+    "Z-gentrip5-h10ms": ({"events": [{"t": 0.5, "kind": "gen_trip", "machine": 5}]},
+                         "classical"),
     # two-axis machines, constant E_fd, against GENROU in its zero-sub-transient limit
     # (andes_env.two_axis_limit_spec, T'' = 0.2 ms); h = 2 ms because the limit comparison
     # keeps an O(h) error after each event (measured: 2.6e-5 pu / 0.043° at h = 2 ms,
