@@ -5,10 +5,11 @@
                    [--only ID ...] [--limit N] [--t-clear S] [--no-cct] [--report-only]
 
 SCENARIO gives the grid, its data, the plant's options and the step (its own events are
-replaced by each contingency's). --set is a generated set (bus-faults, n-1, load-steps:
-spm_sim.contingencies) or a contingency YAML file. For each contingency and controller kind
-(spm_analysis.screen_task): stability at a fixed clearing time, the critical clearing time by
-bisection, post-fault damping, angle excursion, voltage recovery, field effort. The tasks run
+replaced by each contingency's). --set is a generated set (bus-faults, n-1, load-steps,
+gen-trip: spm_sim.contingencies) or a contingency YAML file. For each contingency and
+controller kind (spm_analysis.screen_task): stability at a fixed clearing time, the critical
+clearing time by bisection, post-fault damping, angle excursion, voltage recovery, field
+effort. The tasks run
 on Dask (spm_analysis.screen_engine: a LocalCluster of one worker per core by default); the
 results go to DIR/results/ (Parquet) as they finish, and a rerun with the same options
 computes only what is missing. Then DIR/report.md with its figures in DIR/figures/

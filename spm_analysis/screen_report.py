@@ -324,7 +324,8 @@ def verdict(comparisons: dict[str, dict], tol: float, definition: dict) -> list[
             f"post-fault damping is better on {c['sigma_better']} of {c['damped_both']}"
             + (f"; it loses synchronism where the IEEE exciters do not on "
                f"{c['stable_ref_not_here']}" if c["stable_ref_not_here"] else ""))
-    out[0] += "; ".join(parts) + "." if parts else "no faults were compared."
+    out[0] += "; ".join(parts) + "." if parts else (
+        "no faults were compared (no CCT); damping is compared in the table above.")
     return out
 
 
@@ -339,6 +340,12 @@ def weakest(kinds: list[str], table: dict, faults: bool) -> list[str]:
                 f"{r['contingency']} {_ms(cct_value(r))} ms"
                 + (f" ({r['critical_machine']})" if r["critical_machine"] else "")
                 for r in ranked))
+        else:  # nothing to clear: the least damped after the disturbance
+            ranked = sorted((r for r in rs if math.isfinite(r["sigma_env"])),
+                            key=lambda r: -r["sigma_env"])[:WEAKEST]
+            if ranked:
+                lines.append(f"{_label(kind)}, least damped (σ_env 1/s): " + ", ".join(
+                    f"{r['contingency']} {r['sigma_env']:.3f}" for r in ranked))
         unstable = [r["contingency"] for r in rs if not r["stable"]]
         if unstable:
             lines.append(f"{_label(kind)}, synchronism lost at the fixed clearing time "
