@@ -193,6 +193,7 @@ class Simulator:
                                         max_iter=int(solver_cfg.get("max_iter", 25)))
         self.max_angle_deviation = float(solver_cfg.get("max_angle_deviation",
                                                         DEFAULT_MAX_ANGLE_DEVIATION))
+        self._check_operating_point(x, init.efd)
         self.f = self.model.residual(x, y)[0]
         self.step_index = 0
         self.t = 0.0
@@ -374,6 +375,30 @@ class Simulator:
         on = self.model.online
         h = self.machines.H * on
         return np.where(on, delta - np.sum(h * delta) / np.sum(h), 0.0)
+
+    def _check_operating_point(self, x: np.ndarray, efd0: np.ndarray) -> None:
+        """A power flow the machines cannot hold is an input error, said before any step
+        (the first step would stop it as a loss of synchronism): a unit that would start
+        beyond max_angle_deviation from the centre of inertia. A reversed steady field
+        (E_fd0 < 0: the unit absorbs more reactive power than its data allow at zero field)
+        is said too, as a warning."""
+        sc = self.scenario
+        where = f"{sc.name} (case {sc.case}" + (
+            f", load_scale {sc.load_scale:g})" if sc.load_scale != 1.0 else ")")
+        dev = np.abs(self._coi_deviation(x))
+        bad = np.flatnonzero(dev > self.max_angle_deviation)
+        if len(bad):
+            j = int(bad[np.argmax(dev[bad])])
+            raise ValueError(
+                f"{where}: at the power flow, {machine_names([j])[0]} (bus "
+                f"{int(self.machine_buses[j])}) would start {dev[j]:.2f} rad from the centre "
+                f"of inertia (E_fd0 = {efd0[j]:.2f} pu): no operating point these machines "
+                f"can hold (units beyond {self.max_angle_deviation:.2f} rad: {len(bad)})")
+        reversed_field = np.flatnonzero(efd0 < 0.0)
+        if len(reversed_field):
+            log.warning("%s: %d units start with a reversed field (E_fd0 < 0), the lowest "
+                        "%s at %.2f pu", where, len(reversed_field),
+                        machine_names([int(np.argmin(efd0))])[0], float(np.min(efd0)))
 
     def _check_synchronism(self, x: np.ndarray, t: float) -> None:
         if not np.all(np.isfinite(x)):

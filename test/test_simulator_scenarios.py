@@ -142,3 +142,8 @@ def test_load_scale_scales_every_load_and_dispatch_and_starts_in_equilibrium():
     losses = {s: float(np.sum(s.pf.pg) - np.sum(s.case.bus["PD"]) / 100.0) for s in (ref, heavy)}
     assert losses[heavy] > losses[ref] > 0
     assert base.with_(load_scale=1.0).to_document() == base.to_document()
+    # a loading the machines cannot hold (case118's units at 80 % load: two would start more
+    # than pi from the centre of inertia) is said before any step, naming the unit
+    with pytest.raises(ValueError, match=r"load_scale 0.8\): at the power flow, machine_\d\d "
+                                         r"\(bus \d+\) would start .* no operating point"):
+        Simulator(base.with_(load_scale=0.8))
