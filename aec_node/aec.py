@@ -177,9 +177,7 @@ class AdaptiveExcitationController(LocalController):
         self._weights = lyapunov_weights(params, a.c1)
         self.samples = 0  # control samples computed
         self.saturated_samples = 0  # ... of which u was limited (settings.limit)
-        lim = settings.limit
-        self._limit = OutputLimit(lim.mode, a.u_max, lim.forcing_v_t, lim.forcing_hold_s,
-                                  params, "AEC")
+        self._limit = OutputLimit(settings.limit, a.u_max, params, "AEC")
         super().__init__(params, settings, dt)
 
     @staticmethod

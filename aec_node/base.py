@@ -40,7 +40,7 @@ from .estimators import (
     TransientVoltages,
     dq_voltages,
 )
-from .settings import ControllerSettings, InputGuardSettings
+from .settings import ControllerSettings, InputGuardSettings, LimitSettings
 
 LOG = logging.getLogger(__name__)
 
@@ -187,17 +187,21 @@ class OutputLimit:
       bound its E_fd;
     - forcing: |u| <= u_max, except that while V_t is below forcing_v_t of its pre-disturbance
       value, and for forcing_hold_s after, the upper bound is the ceiling (field forcing on a
-      voltage dip), the lower bound staying -u_max (and above the floor).
+      voltage dip), the lower bound staying -u_max (and above the floor). With forcing_gain
+      k > 0, u is then also at least k (V_t0 - V_t): a proportional voltage regulator's
+      demand, which drives the field to its ceiling during the dip as an exciter's regulator
+      does, whatever the law asks; k = 0: the law's u only.
     The state (the forcing's hold) moves with the samples' times only: the same samples give
     the same bounds in any process.
     """
 
-    def __init__(self, mode: str, u_max: float, forcing_v_t: float, forcing_hold_s: float,
-                 params: LocalMachineParams, who: str) -> None:
-        self.mode = mode
+    def __init__(self, limit: LimitSettings, u_max: float, params: LocalMachineParams,
+                 who: str) -> None:
+        self.mode = mode = limit.mode
         self.band = u_max if u_max > 0.0 and math.isfinite(u_max) else math.inf
-        self.forcing_v_t = forcing_v_t
-        self.forcing_hold_s = forcing_hold_s
+        self.forcing_v_t = limit.forcing_v_t
+        self.forcing_hold_s = limit.forcing_hold_s
+        self.forcing_gain = limit.forcing_gain
         self.floor, self.ceiling = params.e_fd_min, params.e_fd_max
         if mode != "symmetric" and not (math.isfinite(self.ceiling)
                                         and math.isfinite(self.floor)):
@@ -222,6 +226,8 @@ class OutputLimit:
 
     def apply(self, u: float, m: LocalMeasurement, eq: Equilibrium) -> float:
         lo, hi = self.bounds(m, eq)
+        if self.forcing and self.forcing_gain > 0.0:
+            u = max(u, self.forcing_gain * (eq.v_t - m.v_t))
         return min(max(u, lo), hi)
 
 

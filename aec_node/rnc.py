@@ -80,9 +80,7 @@ class FeedbackLinearizingController(LocalController):
         self.e_q0 = math.nan  # E_q at the equilibrium = E_f0 of the design model
         self.passive = False  # True for units with |I_q0| < i_q_min (condensers)
         self._diag: dict[str, float] = {}
-        lim = settings.limit
-        self._limit = OutputLimit(lim.mode, settings.rnc.u_max, lim.forcing_v_t,
-                                  lim.forcing_hold_s, params, "RNC")
+        self._limit = OutputLimit(settings.limit, settings.rnc.u_max, params, "RNC")
         super().__init__(params, settings, dt)
 
     def _on_equilibrium(self, eq: Equilibrium) -> None:

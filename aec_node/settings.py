@@ -188,6 +188,9 @@ class LimitSettings:
     mode: str = "symmetric"  # symmetric | ceiling | forcing
     forcing_v_t: float = 0.9  # forcing: below this fraction of V_t0 the ceiling is allowed
     forcing_hold_s: float = 0.5  # ... and for this long after V_t is back above it, s
+    # forcing: while forcing, u >= forcing_gain (V_t0 - V_t) (a proportional regulator's
+    # demand, pu E_fd per pu V_t); 0 = the law's u only
+    forcing_gain: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -288,6 +291,8 @@ def validate_settings(s: ControllerSettings) -> None:
     _check(0.0 < lim.forcing_v_t <= 1.0, "limit.forcing_v_t must be in (0, 1]")
     _check(lim.forcing_hold_s >= 0.0 and math.isfinite(lim.forcing_hold_s),
            "limit.forcing_hold_s must be >= 0")
+    _check(lim.forcing_gain >= 0.0 and math.isfinite(lim.forcing_gain),
+           "limit.forcing_gain must be >= 0")
     _check(lim.mode == "symmetric" or eq.source != "given",
            f"limit.mode {lim.mode} needs the equilibrium's E_fd: equilibrium.source "
            f"first_sample or explicit")

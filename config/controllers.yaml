@@ -1,7 +1,8 @@
 # Controller parameters (ROS 2 parameters file), the default: the controller is the excitation
 # system of its unit (E_fd = E_fd0 + u; the paper's eqs. 1-17 and Table I; scenario
 # exciter_input controller_es or direct_efd) with the recommended AEC setting (chosen on S2 by
-# scripts/tune_aec.py, docs/controllers.md "AEC study"), unscaled outputs. u at the AVR summing
+# scripts/tune_aec.py, docs/controllers.md "AEC study"), unscaled outputs, and field forcing on a
+# voltage dip (limit; chosen on the n-1 screen by scripts/tune_limits.py). u at the AVR summing
 # junction (exciter_input avr_summing): controllers_avr_summing.yaml; the paper's law as
 # printed: controllers_paper.yaml.
 # Defaults and their reasons: aec_node/settings.py and docs/controllers.md. Per unit on the
@@ -69,7 +70,9 @@
       i_q_min: 0.1                 # |I_q| floor, pu
       output_gain: 1.0             # u = output_gain (E_f - E_f0): 1 = the design's E_fd offset
       u_max: 0.1                   # |u| limit, pu (0 = none)
-    limit:                         # how u is bounded (docs/controllers.md, "Output limits")
-      mode: symmetric              # symmetric (|u| <= u_max) | ceiling | forcing
+    limit:                         # how u is bounded (docs/controllers.md, "Output limits";
+                                   # chosen by scripts/tune_limits.py: "Choosing the limit")
+      mode: forcing                # symmetric (|u| <= u_max) | ceiling | forcing
       forcing_v_t: 0.9             # forcing: V_t below this share of V_t0 allows the ceiling
       forcing_hold_s: 0.5          # ... and for this long after, s
+      forcing_gain: 50.0           # forcing: u >= forcing_gain (V_t0 - V_t) meanwhile (0: off)

@@ -71,3 +71,4 @@
       mode: symmetric              # symmetric (|u| <= u_max) | ceiling | forcing
       forcing_v_t: 0.9             # forcing: V_t below this share of V_t0 allows the ceiling
       forcing_hold_s: 0.5          # ... and for this long after, s
+      forcing_gain: 0.0            # forcing: u >= forcing_gain (V_t0 - V_t) meanwhile (0: off)

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""Why the AEC and the RNC clear faults sooner than the IEEE exciters: the field voltage
-during and right after a fault, with each controller kind, against the exciters' ceilings.
+"""Why the AEC and the RNC once cleared faults sooner than the IEEE exciters, and what field
+forcing changes: the field voltage during and right after a fault, with each controller
+kind, against the exciters' ceilings.
 
 Usage (from the product's venv):
     .venv/bin/python scripts/field_forcing.py                       # bus 89, 150 ms
@@ -8,19 +9,21 @@ Usage (from the product's venv):
 
 One contingency of the screen (a bolted fault at --bus from 0.2 s, cleared --clear later,
 no trip; spm_sim.contingencies, the `bus-faults` set), run offline with the IEEE exciters
-alone (none), the AEC and the RNC (config/controllers.yaml or --params) to 1.5 s. Prints, for
-the first machine to lose synchronism (else the one that swings furthest) and the machines at
-the faulted bus, the largest
-E_fd reached during the fault and the first 0.3 s after it, with the unit's exciter ceiling
-(AC4C: V_RMAX, the regulator's output limit with K_C = 0; DC1C: E_FD where the steady exciter
-reaches V_RMAX, E (K_E + S_E(E)) = V_RMAX), and writes a figure OUT/field_forcing_bus<B>.png:
-E_fd of that machine, its u, its rotor angle from the centre of inertia. The script prints
-figures and draws; it asserts nothing.
+alone (none), the AEC and the RNC (config/controllers.yaml or --params), and the AEC within
+its |u| <= u_max band alone (limit.mode symmetric, the setting before field forcing), to
+1.5 s. Prints, for the first machine to lose synchronism (else the one that swings furthest)
+and the machines at the faulted bus, the largest E_fd reached during the fault and the first
+0.3 s after it, with the unit's exciter ceiling (AC4C: V_RMAX, the regulator's output limit
+with K_C = 0; DC1C: E_FD where the steady exciter reaches V_RMAX, E (K_E + S_E(E)) =
+V_RMAX), and writes a figure OUT/field_forcing_bus<B>.png: E_fd of that machine, its u, its
+rotor angle from the centre of inertia. The script prints figures and draws; it asserts
+nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 from pathlib import Path
 
@@ -47,7 +50,12 @@ from spm_sim.paths import config_dir  # noqa: E402
 from spm_sim.scenario import load_scenario  # noqa: E402
 
 KINDS = ("none", "aec", "rnc")
+BAND = "aec_band"  # the AEC with limit.mode symmetric: its |u| <= u_max band alone
 T_END = 1.5
+
+
+def _label(run: str) -> str:
+    return "AEC, band" if run == BAND else CONTROLLER_LABELS[run]
 
 
 def field_ceiling(kind: str, params: dict, efd0: float) -> float:
@@ -77,7 +85,10 @@ def main() -> int:
     c = contingency_set("bus-faults", base).select([f"bus_fault:{args.bus}"]).contingencies[0]
     opt = ScreenOptions(t_clear=args.clear, t_end=T_END, cct=False)
     params = read_parameters_file(args.params)
+    band = copy.deepcopy(params)  # the AEC within its |u| <= u_max band alone (no forcing)
+    band["/**"]["ros__parameters"].setdefault("limit", {})["mode"] = "symmetric"
     runs = {k: simulate(ScreenTask(base, c, k, params, opt), args.clear, T_END) for k in KINDS}
+    runs[BAND] = simulate(ScreenTask(base, c, "aec", band, opt), args.clear, T_END)
     data = case_machine_data(base.case, base.dynamics)
     ref = runs["none"]
     lost = [tr.diverged["machines"][0] for tr in runs.values() if tr.diverged]
@@ -89,7 +100,7 @@ def main() -> int:
           f" ({c.description}); to {T_END:g} s")
     for k, tr in runs.items():
         lost = tr.diverged
-        print(f"  {CONTROLLER_LABELS[k]:5s}: "
+        print(f"  {_label(k):10s}: "
               + (f"synchronism lost at {lost['t']:.2f} s "
                  f"({', '.join(machine_names(lost['machines'][:3]))})" if lost else "stable"))
     near = sorted({j, *np.flatnonzero(data.bus == args.bus).tolist()})
@@ -100,20 +111,21 @@ def main() -> int:
         cols = []
         for k, tr in runs.items():
             w = (tr.t >= t0) & (tr.t <= t1 + 0.3)
-            cols.append(f"{CONTROLLER_LABELS[k]} {np.max(tr.e_fd[w, m]):.2f}")
+            cols.append(f"{_label(k)} {np.max(tr.e_fd[w, m]):.2f}")
         print(f"  {machine_names([m])[0]} (bus {data.bus[m]}, {data.exciter[m]}): E_fd0 "
               f"{efd0:.2f}, ceiling {ceiling:.2f}; " + ", ".join(cols))
     fig, axes = plt.subplots(3, 1, figsize=(6.4, 7.2), sharex=True)
     efd0 = float(ref.e_fd[0, j])
     ceiling = field_ceiling(data.exciter[j], data.exciter_params[j], efd0)
     for k, tr in runs.items():
-        color, label = CONTROLLER_COLORS[k], CONTROLLER_LABELS[k]
-        axes[0].plot(tr.t, tr.e_fd[:, j], color=color, label=label)
-        axes[1].plot(tr.t, tr.u[:, j], color=color, label=label)
+        style = {"color": CONTROLLER_COLORS["aec" if k == BAND else k], "label": _label(k),
+                 "ls": ":" if k == BAND else "-"}
+        axes[0].plot(tr.t, tr.e_fd[:, j], **style)
+        axes[1].plot(tr.t, tr.u[:, j], **style)
         r = coi_relative(tr.delta, np.asarray(data.H))[:, j]
-        axes[2].plot(tr.t, np.degrees(r), color=color, label=label)
+        axes[2].plot(tr.t, np.degrees(r), **style)
     axes[0].axhline(ceiling, color="k", ls="--", lw=0.8, label=f"ceiling {ceiling:.2f}")
-    axes[0].axhline(efd0 + 0.1, color="0.5", ls=":", lw=0.8, label="E_fd0 + 0.1 (|u| limit)")
+    axes[0].axhline(efd0 + 0.1, color="0.5", ls="-.", lw=0.8, label="E_fd0 + 0.1 (the band)")
     axes[2].axhline(180.0, color="k", lw=0.6)
     for ax in axes:
         ax.axvspan(t0, t1, color="0.9")

@@ -12,7 +12,7 @@ import pytest
 
 from aec_node.base import Equilibrium, LocalMachineParams, OutputLimit
 from aec_node.controllers import local_machine_params, make_controller
-from aec_node.settings import settings_from_dict
+from aec_node.settings import LimitSettings, settings_from_dict
 from spm_sim.exciters import field_voltage_limits
 from spm_sim.interface import MachineId
 from spm_sim.measurement import LocalMeasurement
@@ -24,6 +24,10 @@ EQ = Equilibrium(v_t=1.0, delta_rel=0.5, v_d=-0.48, v_q=0.88, p_e=1.0, q_e=0.2,
 PARAMS = LocalMachineParams(e_fd_min=-4.53, e_fd_max=5.64)
 
 
+def _limit(mode: str, **changes: float) -> LimitSettings:
+    return LimitSettings(mode=mode, forcing_v_t=0.9, forcing_hold_s=0.5, **changes)
+
+
 def sample(t: float, v_t: float = 1.0) -> LocalMeasurement:
     return LocalMeasurement(machine_index=1, bus=1, step=round(t / 0.01), t=t, v_t=v_t,
                             delta_rel=0.5, omega=0.0, p_e=1.0, q_e=0.2, e_q_prime=1.1,
@@ -31,15 +35,15 @@ def sample(t: float, v_t: float = 1.0) -> LocalMeasurement:
 
 
 def test_symmetric_is_the_band_and_zero_means_none():
-    lim = OutputLimit("symmetric", 0.1, 0.9, 0.5, LocalMachineParams(), "t")
+    lim = OutputLimit(_limit("symmetric"), 0.1, LocalMachineParams(), "t")
     assert lim.bounds(sample(0.0), EQ) == (-0.1, 0.1)
     assert lim.apply(0.3, sample(0.0), EQ) == 0.1 and lim.apply(-0.3, sample(0.0), EQ) == -0.1
-    free = OutputLimit("symmetric", 0.0, 0.9, 0.5, LocalMachineParams(), "t")
+    free = OutputLimit(_limit("symmetric"), 0.0, LocalMachineParams(), "t")
     assert free.apply(7.0, sample(0.0), EQ) == 7.0
 
 
 def test_ceiling_keeps_e_fd0_plus_u_within_the_units_floor_and_ceiling():
-    lim = OutputLimit("ceiling", 0.1, 0.9, 0.5, PARAMS, "t")
+    lim = OutputLimit(_limit("ceiling"), 0.1, PARAMS, "t")
     lo, hi = lim.bounds(sample(0.0), EQ)
     assert lo == pytest.approx(-4.53 - 1.74) and hi == pytest.approx(5.64 - 1.74)
     assert lim.apply(10.0, sample(0.0), EQ) == pytest.approx(3.90)
@@ -47,7 +51,7 @@ def test_ceiling_keeps_e_fd0_plus_u_within_the_units_floor_and_ceiling():
 
 
 def test_forcing_opens_the_ceiling_on_a_voltage_dip_and_holds_it():
-    lim = OutputLimit("forcing", 0.1, 0.9, 0.5, PARAMS, "t")
+    lim = OutputLimit(_limit("forcing"), 0.1, PARAMS, "t")
     assert lim.apply(2.0, sample(0.10, v_t=1.0), EQ) == 0.1  # no dip: the band
     assert lim.apply(2.0, sample(0.20, v_t=0.5), EQ) == 2.0  # V_t < 0.9 V_t0: forcing
     assert lim.apply(9.0, sample(0.21, v_t=0.3), EQ) == pytest.approx(5.64 - 1.74)
@@ -58,15 +62,28 @@ def test_forcing_opens_the_ceiling_on_a_voltage_dip_and_holds_it():
     assert lim.apply(2.0, sample(0.73, v_t=1.0), EQ) == 0.1 and not lim.forcing
     # the threshold is relative to the equilibrium's V_t (here 1.05 pu: 0.945 pu)
     high = replace(EQ, v_t=1.05)
-    lim2 = OutputLimit("forcing", 0.1, 0.9, 0.5, PARAMS, "t")
+    lim2 = OutputLimit(_limit("forcing"), 0.1, PARAMS, "t")
     assert lim2.apply(2.0, sample(0.2, v_t=0.95), high) == 0.1
     assert lim2.apply(2.0, sample(0.3, v_t=0.94), high) == 2.0
 
 
+def test_forcing_gain_asks_for_a_regulators_demand_during_the_dip_only():
+    lim = OutputLimit(_limit("forcing", forcing_gain=50.0), 0.1, PARAMS, "t")
+    assert lim.apply(0.0, sample(0.10, v_t=1.0), EQ) == 0.0  # no dip: the law's u
+    # the dip: at least 50 (1.0 - 0.95) = 2.5, to the ceiling (3.90) when the dip is deep
+    assert lim.apply(0.0, sample(0.20, v_t=0.85), EQ) == pytest.approx(5.64 - 1.74)
+    assert lim.apply(-1.0, sample(0.30, v_t=0.95), EQ) == pytest.approx(2.5)  # held
+    assert lim.apply(3.0, sample(0.31, v_t=0.95), EQ) == 3.0  # the law asks more
+    assert lim.apply(0.0, sample(0.40, v_t=1.01), EQ) == 0.0  # above V_t0: no demand
+    assert lim.apply(-1.0, sample(1.0, v_t=0.95), EQ) == -0.1  # the hold is over
+    with pytest.raises(ValueError, match="forcing_gain"):
+        settings_from_dict({"limit": {"mode": "forcing", "forcing_gain": -1.0}})
+
+
 def test_modes_other_than_symmetric_need_the_field_limits_and_the_measured_e_fd0():
     with pytest.raises(ValueError, match="field-voltage limits"):
-        OutputLimit("forcing", 0.1, 0.9, 0.5, LocalMachineParams(), "AEC")
-    lim = OutputLimit("ceiling", 0.1, 0.9, 0.5, PARAMS, "AEC")
+        OutputLimit(_limit("forcing"), 0.1, LocalMachineParams(), "AEC")
+    lim = OutputLimit(_limit("ceiling"), 0.1, PARAMS, "AEC")
     with pytest.raises(ValueError, match="equilibrium's E_fd"):
         lim.bounds(sample(0.0), replace(EQ, e_fd=math.nan))
     with pytest.raises(ValueError, match=r"limit\.mode"):
