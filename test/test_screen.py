@@ -98,8 +98,9 @@ def test_a_serial_screen_stores_one_result_per_task(serial):
     for r in rows:
         assert r["cct_censored"] == "" and r["cct_hi"] - r["cct"] == pytest.approx(0.025)
         assert r["stable"] and np.isfinite(r["sigma_env"]) and r["cct_runs"] >= 2
-    # the measurement, on this coarser grid: the AEC clears bus 89 sooner
-    assert by[("bus_fault:89", "aec")]["cct"] < by[("bus_fault:89", "none")]["cct"]
+    # the AEC within a 0.1 pu band cleared bus 89 sooner than the IEEE exciters (141 against
+    # 159 ms); with the shipped field forcing, on this coarser grid, not sooner
+    assert by[("bus_fault:89", "aec")]["cct"] >= by[("bus_fault:89", "none")]["cct"]
 
 
 def test_two_dask_workers_give_the_serial_results_bit_for_bit(serial, base, parameters,
