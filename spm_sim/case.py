@@ -1,4 +1,9 @@
-"""MATPOWER-format case data kept as readable CSV tables (config/<case>/).
+"""Case data: a Case in MATPOWER units, read from CSV tables, a MATPOWER .m file or PSS/E raw.
+
+A case is named by a CaseSpec (or a plain string): a directory of CSV tables, a name under
+config/, a MATPOWER ``.m`` file (spm_sim.matpower_file) or a PSS/E ``.raw`` file
+(spm_sim.psse_raw, with an optional ``.dyr`` whose models are only listed and checked for now,
+spm_sim.psse_dyr). docs/cases.md tells the formats, what is ignored and what is refused.
 
 A case directory holds
   case.yaml   - name, base_mva, source
@@ -13,13 +18,28 @@ Any MATPOWER case written this way loads (e.g. the small test cases in test/data
 from __future__ import annotations
 
 import csv
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from spm_sim.case_io import CaseError, CaseTables
+from spm_sim.matpower_file import read_matpower
 from spm_sim.paths import config_dir, read_yaml
+from spm_sim.psse_dyr import check_dyr
+from spm_sim.psse_raw import read_raw
+
+__all__ = [
+    "Case",
+    "CaseError",
+    "CaseSpec",
+    "load_case",
+    "resolve_case",
+    "resolve_case_dir",
+    "write_case_dir",
+]
 
 BUS_COLUMNS = ("BUS_I", "BUS_TYPE", "PD", "QD", "GS", "BS", "BUS_AREA", "VM", "VA",
                "BASE_KV", "ZONE", "VMAX", "VMIN")
@@ -37,8 +57,27 @@ REQUIRED = {
 PQ, PV, REF, ISOLATED = 1, 2, 3, 4  # MATPOWER bus types
 
 
-class CaseError(ValueError):
-    """A case directory that cannot be read (names the file and what is wrong)."""
+MATPOWER_SUFFIX = ".m"
+RAW_SUFFIX = ".raw"
+
+
+@dataclass(frozen=True)
+class CaseSpec:
+    """Where a case is: path = a CSV-table directory, a MATPOWER .m file or a PSS/E .raw
+    file; dyr = the raw case's PSS/E dynamics file (its models checked, not yet simulated);
+    drop_unsupported: leave unsupported records out with a warning instead of refusing."""
+
+    path: str
+    dyr: str | None = None
+    drop_unsupported: bool = False
+
+    @property
+    def kind(self) -> str:
+        suffix = Path(self.path).suffix.lower()
+        return {MATPOWER_SUFFIX: "matpower", RAW_SUFFIX: "raw"}.get(suffix, "csv")
+
+    def __str__(self) -> str:
+        return self.path
 
 
 @dataclass
@@ -52,20 +91,23 @@ class Case:
     branch: dict[str, np.ndarray]
     source: str = ""
     path: Path | None = None
+    notes: list[str] = field(default_factory=list)  # what the reader ignored or changed
     bus_index: dict[int, int] = field(default_factory=dict)  # bus number -> row
 
     def __post_init__(self) -> None:
         numbers = self.bus["BUS_I"].astype(int)
         self.bus_index = {int(b): i for i, b in enumerate(numbers)}
         if len(self.bus_index) != len(numbers):
-            raise CaseError(f"case {self.name}: duplicate bus numbers in bus.csv")
+            raise CaseError(f"case {self.name}: duplicate bus numbers in the bus table "
+                            "(bus.csv)")
         for table, cols in (("gen.csv", ("GEN_BUS",)), ("branch.csv", ("F_BUS", "T_BUS"))):
             data = self.gen if table == "gen.csv" else self.branch
             for col in cols:
                 missing = set(data[col].astype(int).tolist()) - set(self.bus_index)
                 if missing:
-                    raise CaseError(f"case {self.name}: {table} {col} names buses "
-                                    f"{sorted(missing)} that are not in bus.csv")
+                    raise CaseError(f"case {self.name}: the {table[:-4]} table ({table}) "
+                                    f"{col} names buses {sorted(missing)} that are not in "
+                                    "the bus table (bus.csv)")
 
     @property
     def n_bus(self) -> int:
@@ -109,18 +151,40 @@ class Case:
     def copy(self) -> Case:
         return Case(self.name, self.base_mva, {k: v.copy() for k, v in self.bus.items()},
                     {k: v.copy() for k, v in self.gen.items()},
-                    {k: v.copy() for k, v in self.branch.items()}, self.source, self.path)
+                    {k: v.copy() for k, v in self.branch.items()}, self.source, self.path,
+                    list(self.notes))
 
 
-def resolve_case_dir(case: str | Path) -> Path:
-    """A case name (config/<name>/) or a directory path."""
-    p = Path(case)
-    if p.is_dir():
+def _find(value: str | Path, what: str) -> Path:
+    p = Path(value)
+    if p.exists():
         return p
-    candidate = config_dir() / str(case)
-    if candidate.is_dir():
+    candidate = config_dir() / str(value)
+    if candidate.exists():
         return candidate
-    raise CaseError(f"case '{case}': no such directory (looked at {p} and {candidate})")
+    raise CaseError(f"{what} '{value}': no such file or directory (looked at {p} and "
+                    f"{candidate})")
+
+
+def resolve_case(case: str | Path | CaseSpec) -> CaseSpec:
+    """The CaseSpec of a case name (config/<name>/), a directory, a .m or .raw file path,
+    or a CaseSpec (its paths looked up the same way)."""
+    spec = case if isinstance(case, CaseSpec) else CaseSpec(os.fspath(case))
+    path = _find(spec.path, "case")
+    if path.is_file() and path.suffix.lower() not in (MATPOWER_SUFFIX, RAW_SUFFIX):
+        raise CaseError(f"case '{path}': a case file is a MATPOWER .m or a PSS/E .raw file "
+                        f"(or a directory of CSV tables), not '{path.suffix}'")
+    dyr = None
+    if spec.dyr is not None:
+        if path.suffix.lower() != RAW_SUFFIX:
+            raise CaseError(f"case '{path}': a dyr file goes with a PSS/E .raw case")
+        dyr = str(_find(spec.dyr, "dyr"))
+    return CaseSpec(str(path), dyr, spec.drop_unsupported)
+
+
+def resolve_case_dir(case: str | Path | CaseSpec) -> Path:
+    """The case's directory of CSV tables, or its .m / .raw file."""
+    return Path(resolve_case(case).path)
 
 
 def _read_table(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -142,9 +206,34 @@ def _read_table(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
     return {h: data[:, i].copy() for i, h in enumerate(header)}
 
 
-def load_case(case: str | Path) -> Case:
-    """Load a case directory (name under config/ or a path)."""
-    d = resolve_case_dir(case)
+def load_case(case: str | Path | CaseSpec) -> Case:
+    """Load a case: a name under config/, a directory of CSV tables, a MATPOWER .m file, a
+    PSS/E .raw file or a CaseSpec (CaseError, with file and line, when it cannot be read)."""
+    spec = resolve_case(case)
+    path = Path(spec.path)
+    if spec.kind == "csv":
+        return _load_case_dir(path)
+    if spec.kind == "matpower":
+        tables = read_matpower(path, spec.drop_unsupported)
+    else:
+        tables = read_raw(path, spec.drop_unsupported)
+    if spec.dyr is not None:
+        tables.notes += check_dyr(Path(spec.dyr), spec.drop_unsupported)
+    return _from_tables(tables, path)
+
+
+def _from_tables(t: CaseTables, path: Path) -> Case:
+    def columns(data: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+        data = np.asarray(data, dtype=float).reshape(len(data), -1)
+        return {n: data[:, i].copy() for i, n in enumerate(names[:data.shape[1]])}
+
+    return Case(name=t.name, base_mva=float(t.base_mva), bus=columns(t.bus, BUS_COLUMNS),
+                gen=columns(t.gen, GEN_COLUMNS), branch=columns(t.branch, BRANCH_COLUMNS),
+                source=t.source, path=path, notes=list(t.notes))
+
+
+def _load_case_dir(d: Path) -> Case:
+    """A directory of CSV tables."""
     meta_path = d / "case.yaml"
     meta = read_yaml(meta_path) if meta_path.is_file() else {}
     meta = meta or {}
