@@ -21,6 +21,7 @@ from aec_node.closed_loop import ControllerBank
 from aec_node.kinds import plant_scenario
 from aec_node.settings import ControllerSettings, load_parameters_file
 from spm_analysis.matrix import Configuration, Evaluation, RunRecord
+from spm_sim.case import CaseSpec
 from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
 from spm_sim.scenario import load_scenario
@@ -53,7 +54,7 @@ def with_theta_star(settings: ControllerSettings) -> ControllerSettings:
 
 
 @functools.cache
-def _modes(case: str, dynamics: str, machine_model: str, exciter_input: str, kind: str,
+def _modes(case: str | CaseSpec, dynamics: str, machine_model: str, exciter_input: str, kind: str,
            params: str, scenario: str, theta_star: bool) -> EquilibriumModes:
     sc = plant_scenario(load_scenario(scenario).with_(exciter_input=exciter_input,
                                                       controllers={"default": kind}))
@@ -91,7 +92,7 @@ def equilibrium_modes(scenario: str | Path, config: Configuration, theta_star: b
     sc = load_scenario(scenario)
     exciter_input = config.exciter_input or sc.exciter_input
     params = config.params_file or config_dir() / "controllers.yaml"
-    return _modes(str(sc.case), str(sc.dynamics), sc.machine_model, exciter_input,
+    return _modes(sc.case, str(sc.dynamics), sc.machine_model, exciter_input,
                   config.kind, str(params), str(scenario), theta_star)
 
 

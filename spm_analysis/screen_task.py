@@ -46,7 +46,7 @@ from aec_node.kinds import assignment, assignment_kinds, plant_scenario, source_
 from aec_node.settings import settings_for_node
 from spm_analysis.damping import max_coi_angle_deviation
 from spm_analysis.run_measures import run_damping
-from spm_sim.case import resolve_case_dir
+from spm_sim.case import resolve_case
 from spm_sim.contingencies import Contingency
 from spm_sim.dynamics import case_machine_data, resolve_dynamics_path
 from spm_sim.interface import MachineId, machine_names
@@ -190,8 +190,11 @@ def scenario_identity(sc: Scenario) -> dict[str, Any]:
     fields["controllers"] = {str(k): v for k, v in sc.controllers.items()
                              if k in ("settings",)}
     fields["missing_command"] = sc.runtime.get("missing_command", "hold")
-    case_dir = resolve_case_dir(sc.case)
-    fields["case"] = _files_digest([p for p in case_dir.iterdir() if p.suffix == ".csv"])
+    spec = resolve_case(sc.case)
+    case_path = Path(spec.path)
+    fields["case"] = _files_digest(
+        [p for p in case_path.iterdir() if p.suffix == ".csv"] if case_path.is_dir()
+        else [case_path, *([Path(spec.dyr)] if spec.dyr else [])])
     fields["dynamics"] = _files_digest([resolve_dynamics_path(sc.dynamics)])
     return fields
 

@@ -50,7 +50,7 @@ import yaml
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from spm_sim.case import Case, load_case, resolve_case_dir
+from spm_sim.case import Case, load_case
 from spm_sim.interface import MachineId
 from spm_sim.scenario import Scenario, ScenarioError
 
@@ -293,7 +293,7 @@ def contingency_set(name: str | Path, scenario: Scenario) -> ContingencySet:
     """A generated set by name (GENERATED_SETS) or a contingency file, on the scenario's case,
     every contingency validated against the scenario (ContingencyError otherwise)."""
     if str(name) in GENERATED_SETS:
-        found = GENERATED_SETS[str(name)](load_case(resolve_case_dir(scenario.case)))
+        found = GENERATED_SETS[str(name)](load_case(scenario.case))
     elif Path(name).suffix in (".yaml", ".yml") or Path(name).is_file():
         found = read_contingency_file(name)
     else:

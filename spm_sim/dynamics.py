@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from spm_sim.case import Case, load_case, resolve_case_dir
+from spm_sim.case import Case, CaseSpec, load_case
 from spm_sim.paths import config_dir, read_yaml
 from spm_sim.units import machine_to_system_impedance, machine_to_system_inertia
 
@@ -194,7 +194,7 @@ def nominal_params(data: MachineData, j: int, machine_model: str) -> MachinePara
 
 
 @cache
-def case_machine_data(case: str, dynamics: str) -> MachineData:
+def case_machine_data(case: str | CaseSpec, dynamics: str) -> MachineData:
     """The machine data of a case and dynamics file (cached: every controller of a process
     reads its own row from one load)."""
-    return load_dynamics(dynamics, load_case(resolve_case_dir(case)))
+    return load_dynamics(dynamics, load_case(case))

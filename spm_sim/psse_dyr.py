@@ -79,7 +79,7 @@ def _record(path: Path, line: int, record: str) -> DyrRecord:
     if not rest:
         raise CaseFileError(path, line, f"record of {parts[1].strip()}: the machine id is "
                             "missing")
-    return DyrRecord(parts[1].strip().upper(), bus, rest[0], line, len(rest) - 1)
+    return DyrRecord(parts[1].strip(), bus, rest[0], line, len(rest) - 1)
 
 
 def check_dyr(path: Path | str, drop_unsupported: bool = False) -> list[str]:
@@ -89,11 +89,12 @@ def check_dyr(path: Path | str, drop_unsupported: bool = False) -> list[str]:
     bad = [Unsupported(f"dyr model {r.model} at bus {r.bus} id {r.id}" if r.bus is not None
                        else f"dyr record {r.model} (not a PSS/E model record: no bus number)",
                        path, r.line)
-           for r in records if r.model not in KNOWN or r.bus is None]
+           for r in records if r.model.upper() not in KNOWN or r.bus is None]
     notes = settle_unsupported(bad, drop_unsupported,
                                f"Models read: {', '.join(KNOWN)}; or use "
                                "'case: {raw: FILE, dyr: FILE, drop_unsupported: true}'.")
-    count = Counter(r.model for r in records if r.model in KNOWN and r.bus is not None)
+    count = Counter(r.model.upper() for r in records
+                    if r.model.upper() in KNOWN and r.bus is not None)
     listing = ", ".join(f"{m} x{c}" for m, c in sorted(count.items()))
     notes.append(f"dyr {path.name}: {listing or 'no records'} (models checked only; not yet "
                  "simulated, the scenario's dynamics file is used)")

@@ -2,7 +2,11 @@
 
 Schema (docs/design.md), every error names the file, the key and what is expected:
   name: str                      (required)
-  case: str                      config/<case>/ or a directory (relative to the file allowed)
+  case: str | {...}              config/<case>/, a directory of CSV tables, a MATPOWER .m file
+                                 or a PSS/E .raw file (relative to the file allowed), or
+                                 {raw: FILE, dyr: FILE, drop_unsupported: bool} /
+                                 {matpower: FILE, drop_unsupported: bool} (docs/cases.md;
+                                 the dyr's models are checked, not yet simulated)
   dynamics: str                  config/<dynamics>.yaml or a file path
   machine_model: two_axis | classical                      (default two_axis)
   exciter_input: avr_summing | direct_efd | controller_es | none   (spm_sim.spm_model;
@@ -37,7 +41,7 @@ from pathlib import Path
 
 import yaml
 
-from spm_sim.case import CaseError, load_case, resolve_case_dir
+from spm_sim.case import CaseError, CaseSpec, load_case
 from spm_sim.controller_kinds import BESIDE_EXCITER, BUILTIN_ROLES, ROLES, kind_names
 from spm_sim.dynamics import DynamicsError, resolve_dynamics_path
 from spm_sim.events import EVENT_FIELDS, REQUIRED_FIELDS, Event, branch_row
@@ -65,10 +69,13 @@ class ScenarioError(ValueError):
     """A malformed scenario file: the message names the file, the key and what is expected."""
 
 
+CASE_KEYS = {"raw", "dyr", "matpower", "drop_unsupported"}
+
+
 @dataclass
 class Scenario:
     name: str
-    case: str
+    case: str | CaseSpec
     dynamics: str
     machine_model: str = "two_axis"
     exciter_input: str = "avr_summing"
@@ -131,6 +138,7 @@ class Scenario:
         """The scenario as a file would hold it (validate_scenario reads it back as this
         scenario), e.g. to write one of a screen's contingencies as a scenario file."""
         doc = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "source"}
+        doc["case"] = case_document(self.case)
         doc["controllers"] = {k if isinstance(k, str) else int(k): v
                               for k, v in self.controllers.items()}
         doc["events"] = [{"t": e.t, "kind": e.kind, **e.params} for e in self.events]
@@ -172,6 +180,52 @@ def _resolve(src: Path, value: str, kind: str) -> str:
     return value
 
 
+def case_document(case: str | CaseSpec) -> str | dict:
+    """A scenario's case as its file holds it: a name or path, or the mapping of a CaseSpec
+    (so that a scenario written out, or changed with Scenario.with_, reads back the same)."""
+    if not isinstance(case, CaseSpec):
+        return case
+    if case.kind == "csv":  # a directory of CSV tables has no dyr and nothing to drop
+        return case.path
+    doc: dict = {"raw" if case.kind == "raw" else "matpower": case.path}
+    if case.dyr is not None:
+        doc["dyr"] = case.dyr
+    if case.drop_unsupported:
+        doc["drop_unsupported"] = True
+    return doc
+
+
+def _case(src: Path, value: object) -> str | CaseSpec:
+    """A case name or path, or a mapping {raw, dyr, drop_unsupported} /
+    {matpower, drop_unsupported} (its files relative to the scenario file allowed)."""
+    if isinstance(value, CaseSpec):  # a Scenario built in code rather than read from a file
+        value = case_document(value)
+    if not isinstance(value, dict):
+        return _resolve(src, value, "case")  # type: ignore[arg-type]
+    unknown = sorted(set(map(str, value)) - CASE_KEYS)
+    if unknown:
+        raise _err(src, f"case.{unknown[0]}", f"unknown key; allowed keys are "
+                   f"{sorted(CASE_KEYS)}")
+    files = [k for k in ("raw", "matpower") if k in value]
+    if len(files) != 1:
+        raise _err(src, "case", "a mapping names one case file: {raw: FILE, dyr: FILE} or "
+                   "{matpower: FILE}")
+    key = files[0]
+    path = _resolve(src, value[key], f"case.{key}")
+    suffix = ".raw" if key == "raw" else ".m"
+    if not path.lower().endswith(suffix):
+        raise _err(src, f"case.{key}", f"expected a {suffix} file, got {path!r}")
+    dyr = None
+    if "dyr" in value:
+        if key != "raw":
+            raise _err(src, "case.dyr", "a dyr file goes with a raw case")
+        dyr = _resolve(src, value["dyr"], "case.dyr")
+    drop = value.get("drop_unsupported", False)
+    if not isinstance(drop, bool):
+        raise _err(src, "case.drop_unsupported", f"expected true or false, got {drop!r}")
+    return CaseSpec(path, dyr, drop)
+
+
 def validate_scenario(doc: object, src: Path) -> Scenario:
     """Check a parsed scenario mapping; returns the Scenario or raises ScenarioError."""
     if not isinstance(doc, dict):
@@ -185,10 +239,10 @@ def validate_scenario(doc: object, src: Path) -> Scenario:
             raise _err(src, key, "missing (required)")
     if not isinstance(doc["name"], str):
         raise _err(src, "name", f"expected a string, got {doc['name']!r}")
-    case_name = _resolve(src, doc["case"], "case")
+    case_name = _case(src, doc["case"])
     dyn_name = _resolve(src, doc["dynamics"], "dynamics")
     try:
-        case = load_case(resolve_case_dir(case_name))
+        case = load_case(case_name)
     except CaseError as exc:
         raise _err(src, "case", str(exc)) from exc
     try:

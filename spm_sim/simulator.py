@@ -41,7 +41,7 @@ from functools import cache
 
 import numpy as np
 
-from spm_sim.case import Case, load_case, resolve_case_dir
+from spm_sim.case import Case, CaseSpec, load_case
 from spm_sim.dae import NewtonError, TrapezoidalSolver
 from spm_sim.dynamics import (
     MachineData,
@@ -133,15 +133,15 @@ def initial_machines(case: Case, dyn: MachineData, pf: PowerFlowResult, machine_
     return machines, machines.initialize(pf.v[rows], s_gen)
 
 
-def scenario_case(case: str, load_scale: float = 1.0) -> Case:
+def scenario_case(case: str | CaseSpec, load_scale: float = 1.0) -> Case:
     """The scenario's case at its loading (Case.with_load_scale)."""
-    c = load_case(resolve_case_dir(case))
+    c = load_case(case)
     return c if load_scale == 1.0 else c.with_load_scale(load_scale)
 
 
 @cache
-def unit_field_limits(case: str, dynamics: str, machine_model: str, load_scale: float = 1.0
-                      ) -> tuple[tuple[float, float], ...]:
+def unit_field_limits(case: str | CaseSpec, dynamics: str, machine_model: str,
+                      load_scale: float = 1.0) -> tuple[tuple[float, float], ...]:
     """Each unit's (floor, ceiling) of its field voltage (spm_sim.exciters
     field_voltage_limits) at the case's operating point; (nan, nan) without an exciter.
     A unit's own data: its controller may use them (aec_node.controllers)."""
@@ -448,7 +448,7 @@ def run(scenario: Scenario | str, controller: Controller | None = None,
             log.warning("%s", exc)
             break
     info = {
-        "scenario_file": str(sc.source), "case": sc.case, "dynamics": sc.dynamics,
+        "scenario_file": str(sc.source), "case": str(sc.case), "dynamics": sc.dynamics,
         "machine_model": sc.machine_model, "exciter_input": sc.exciter_input,
         "load_model": sc.load_model, "h": sc.h, "dt_control": sc.dt_control, "t_end": sc.t_end,
         "solver": dataclasses.asdict(sim.solver.stats),

@@ -86,7 +86,7 @@ def _write(tmp_path: Path, change: dict | None = None, drop: str | None = None) 
      "events[0].fraction", "0 < fraction <= 1"),
     ({"events": [{"t": 0.2, "kind": "bus_fault", "bus": 1, "z": 0.1}]}, "events[0].z",
      "unknown key"),
-    ({"case": "case9999"}, "case", "no such directory"),
+    ({"case": "case9999"}, "case", "no such file or directory"),
     ({"runtime": [1, 2]}, "runtime", "mapping"),
 ])
 def test_malformed_scenario_error_names_file_key_and_expectation(tmp_path, change, key, what):

@@ -1,0 +1,287 @@
+"""Case readers (MATPOWER .m, PSS/E raw v32/v33, dyr model check) and their power flows.
+
+Oracles (ANDES 2.0 in its own venv, scripts/andes_pf_oracle.py; under CI=true never skipped):
+ANDES reads the same files with its own parsers and solves its power flow to 1e-12 pu, with
+its 1e-8 line regularization compensated; the product's power flow of each file equals it to
+1e-8 pu in |V| and 1e-8 rad in angle at every bus: IEEE 14, Kundur, NPCC and WECC (ANDES's
+raw files) and MATPOWER case14 and case300 (.m). Measured: at most 2.6e-12 (IEEE 14; ANDES
+stops at its 1e-12 mismatch), 8e-14 (case300), 3e-14 (WECC), 1e-14 or less elsewhere.
+MATPOWER's case118.m gives the same power flow as config/case118's CSV tables to machine
+precision. The readers' errors name file and line; unsupported records are refused, or
+dropped with a warning listing them.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from conftest import load_script
+
+from spm_sim.case import CaseSpec, load_case
+from spm_sim.case_io import (
+    CaseError,
+    CaseFileError,
+    UnsupportedRecordError,
+    UnsupportedRecordWarning,
+)
+from spm_sim.powerflow import run_power_flow
+from spm_sim.scenario import ScenarioError, load_scenario
+
+PF_TOL = 1e-8
+ORACLE_FILES = ("ieee14/ieee14.raw", "kundur/kundur.raw", "npcc/npcc.raw", "wecc/wecc.raw",
+                "matpower/case14.m", "matpower/case300.m")
+# ours: a 3-winding transformer (star bus) and a phase shifter, none of ANDES's cases has
+# them. No magnetizing admittance: ANDES 2.0 puts it on both ends of its Line (docs/cases.md)
+# and CW = 1 with WINDV2 = 1 on the 2-winding unit (ANDES reads CW = 1 as the tap WINDV1).
+THREE_WINDING = Path(__file__).parent / "data" / "three_winding.raw"
+
+
+@pytest.fixture(scope="module")
+def andes_cases(andes_ready):
+    return load_script("andes_pf_oracle").andes_case_dir()
+
+
+@pytest.fixture(scope="module")
+def andes_pf(andes_cases, tmp_path_factory):
+    oracle = load_script("andes_pf_oracle")
+    files = [str(andes_cases / f) for f in ORACLE_FILES]
+    out = oracle.run_pf_oracle([*files, str(THREE_WINDING)], tmp_path_factory.mktemp("andes_pf"))
+    return {**{f: out[str(andes_cases / f)] for f in ORACLE_FILES},
+            THREE_WINDING.name: out[str(THREE_WINDING)]}
+
+
+@pytest.mark.parametrize("name", ORACLE_FILES)
+def test_power_flow_equals_andes(name, andes_cases, andes_pf):
+    ref = andes_pf[name]
+    assert ref["converged"]
+    case = load_case(andes_cases / name)
+    pf = run_power_flow(case)
+    # the same buses (none of these cases has a 3-winding transformer, whose star bus ANDES
+    # numbers its own way)
+    assert sorted(ref["bus"]) == sorted(case.bus_numbers.tolist())
+    rows = case.bus_rows(np.array(ref["bus"]))
+    dvm = np.max(np.abs(pf.vm[rows] - np.array(ref["vm"])))
+    dva = np.max(np.abs(pf.va[rows] - np.array(ref["va"])))
+    print(f"{name}: {case.n_bus} buses, max |dV| {dvm:.1e} pu, max |d angle| {dva:.1e} rad "
+          f"(ANDES: {ref['iterations']} iterations)")  # docs/cases.md quotes these (-s)
+    assert dvm < PF_TOL and dva < PF_TOL
+
+
+def test_three_winding_transformer_equals_andes(andes_pf):
+    ref = andes_pf[THREE_WINDING.name]
+    assert ref["converged"]
+    case = load_case(THREE_WINDING)
+    pf = run_power_flow(case)
+    # the star bus: ours is numbered 10^ceil(log10(max bus + 1)) + k, ANDES's its own way
+    (ours,) = set(case.bus_numbers.tolist()) - set(ref["bus"])
+    (theirs,) = set(ref["bus"]) - set(case.bus_numbers.tolist())
+    assert ours == 11
+    rows = case.bus_rows(np.array([ours if b == theirs else b for b in ref["bus"]]))
+    dvm = np.max(np.abs(pf.vm[rows] - np.array(ref["vm"])))
+    dva = np.max(np.abs(pf.va[rows] - np.array(ref["va"])))
+    print(f"{THREE_WINDING.name}: max |dV| {dvm:.1e} pu, max |d angle| {dva:.1e} rad")
+    assert dvm < PF_TOL and dva < PF_TOL
+    # the phase shifter's 2 degrees are in the angles (bus 4 behind bus 2 by more than that)
+    assert pf.va[case.bus_index[2]] - pf.va[case.bus_index[4]] > np.radians(2.0)
+
+
+def test_case118_from_the_m_file_equals_the_csv_tables(andes_cases):
+    m = load_case(andes_cases / "matpower" / "case118.m")
+    csv = load_case("case118")
+    assert (m.n_bus, m.n_gen, m.n_branch, m.base_mva) == (118, 54, 186, 100.0)
+    for table in ("bus", "gen", "branch"):
+        a, b = getattr(m, table), getattr(csv, table)
+        for col in b:
+            if col in ("RATE_A", "TAP"):  # PYPOWER's copy: RATE_A 9900 for MATPOWER's 0
+                continue
+            assert np.array_equal(a[col], b[col]), (table, col)
+    # TAP: MATPOWER's 0 is the same as 1 (no transformer); PYPOWER's copy writes 0 on one row
+    assert np.array_equal(np.where(m.branch["TAP"] == 0, 1.0, m.branch["TAP"]),
+                          np.where(csv.branch["TAP"] == 0, 1.0, csv.branch["TAP"]))
+    pf_m, pf_csv = run_power_flow(m), run_power_flow(csv)
+    assert np.max(np.abs(pf_m.vm - pf_csv.vm)) <= 1e-15
+    assert np.max(np.abs(pf_m.va - pf_csv.va)) <= 1e-15
+    assert np.array_equal(pf_m.qg, pf_csv.qg)
+
+
+def test_shipped_dyr_models_are_listed_and_others_refused(andes_cases):
+    npcc = load_case(CaseSpec(str(andes_cases / "npcc/npcc.raw"),
+                              str(andes_cases / "npcc/npcc_full.dyr")))
+    assert "GENROU x27" in npcc.notes[-1] and "not yet simulated" in npcc.notes[-1]
+    # ANDES's own "Line 'Toggle' ..." record in its IEEE 14 dyr is not a PSS/E model record
+    with pytest.raises(UnsupportedRecordError, match=r"Toggle.*ieee14\.dyr:\d+"):
+        load_case(CaseSpec(str(andes_cases / "ieee14/ieee14.raw"),
+                           str(andes_cases / "ieee14/ieee14.dyr")))
+
+
+# ----------------------------------------------------------------- small files, no oracle
+RAW_HEAD = "0, 100.0, {rev}, 0, 1, 60.0 / test\n title one\n title two\n"
+RAW_BODY = """1,'A', 138.0,3,1,1,1,1.02,0.0
+2,'B', 138.0,1,1,1,1,1.00,0.0
+3,'C', 13.8,2,1,1,1,1.01,0.0
+0 / end of bus
+2,'1',1,1,1, 80.0, 20.0, 0.0, 0.0, 0.0, 0.0, 1
+0 / end of load
+2,'1',1, 0.0, 10.0
+0 / end of fixed shunt
+1,'1', 0.0, 0.0, 99.0, -99.0, 1.02, 0, 100.0, 0,1, 0,0, 1.0, 1, 100.0, 999.0, 0.0, 1, 1.0
+3,'1', 40.0, 0.0, 99.0, -99.0, 1.01, 0, 100.0, 0,1, 0,0, 1.0, 1, 100.0, 999.0, 0.0, 1, 1.0
+0 / end of generator
+1, 2,'1', 0.01, 0.1, 0.02, 100, 100, 0, 0,0,0,0, 1, 1, 0, 1, 1.0
+0 / end of branch
+3, 2, 0,'1',1,1,1, 0, 0, 2,'T1',1, 1, 1.0
+0, 0.05, 100.0
+1.025, 0.0, 0.0, 100, 100, 0, 0, 0, 1.1, 0.9, 1.1, 0.9, 33, 0, 0, 0
+1.0, 0.0
+0 / end of transformer
+{extra}0 / end of area
+0 / end of two-terminal dc
+0 / end of vsc dc
+0 / end of impedance correction
+0 / end of multi-terminal dc
+0 / end of multi-section line
+0 / end of zone
+0 / end of inter-area transfer
+0 / end of owner
+{facts}0 / end of facts
+0 / end of switched shunt
+0 / end of gne
+Q
+"""
+
+
+def write_raw(tmp_path, rev=33, extra="", facts=""):
+    path = tmp_path / "small.raw"
+    path.write_text(RAW_HEAD.format(rev=rev) + RAW_BODY.format(extra=extra, facts=facts))
+    return path
+
+
+def test_small_raw_case_reads_and_solves(tmp_path):
+    case = load_case(write_raw(tmp_path, extra="1, 0, 0.0, 10.0, 'AREA1'\n"))
+    assert (case.n_bus, case.n_gen, case.n_branch) == (3, 2, 2)
+    assert case.bus["PD"][1] == 80.0 and case.bus["BS"][1] == 10.0
+    # the transformer whose R1-2 line starts with '0' is read as a transformer, tap 1.025
+    assert case.branch["TAP"][1] == pytest.approx(1.025)
+    assert any("area data" in n for n in case.notes)
+    pf = run_power_flow(case)
+    assert pf.mismatch < 1e-10
+    assert pf.vm[2] == pytest.approx(1.01)
+
+
+def test_raw_version_and_malformed_fields_are_named(tmp_path):
+    with pytest.raises(CaseFileError, match=r"small\.raw:1: PSS/E raw version 34"):
+        load_case(write_raw(tmp_path, rev=34))
+    path = write_raw(tmp_path)
+    path.write_text(path.read_text().replace("0.01, 0.1, 0.02", "0.01, x1, 0.02"))
+    with pytest.raises(CaseFileError, match=r"small\.raw:\d+: branch record: field 5 \(X\) is "
+                       r"'x1', not a number"):
+        load_case(path)
+    path.write_text(RAW_HEAD.format(rev=33) + RAW_BODY.replace("1, 2,'1', 0.01", "1, 7,'1', 0.01")
+                    .format(extra="", facts=""))
+    with pytest.raises(CaseFileError, match=r"J = 7 is not a bus"):
+        load_case(path)
+
+
+def test_unsupported_raw_records_refused_or_dropped(tmp_path):
+    path = write_raw(tmp_path, facts="1, 2, 1, 0, 0, 0, 0\n")
+    with pytest.raises(UnsupportedRecordError, match=r"FACTS device record \(.*small\.raw:\d+\)"):
+        load_case(path)
+    with pytest.warns(UnsupportedRecordWarning, match=r"dropped 1 unsupported.*FACTS"):
+        case = load_case(CaseSpec(str(path), drop_unsupported=True))
+    assert case.n_bus == 3
+
+
+M_FILE = """function mpc = tiny
+% a comment with 'quotes' and mpc.baseMVA = 1
+mpc.version = '2';
+mpc.baseMVA = 100;
+mpc.bus = [
+\t1\t3\t0\t0\t0\t0\t1\t1\t0\t100\t1\t1.1\t0.9;
+\t2\t1\t100\t0\t0\t0\t1\t1\t0\t100\t1\t1.1\t0.9;  % load bus
+];
+mpc.gen = [
+\t1\t0\t0\t100\t-100\t1\t100\t1\t200\t0;
+];
+mpc.branch = [
+\t1, 2, 0, 0.1, 0, 0, 0, 0, 0, 0, 1, -360, 360;
+];
+{extra}"""
+
+
+def test_matpower_file_reads_and_errors_name_the_line(tmp_path):
+    path = tmp_path / "tiny.m"
+    path.write_text(M_FILE.format(extra="mpc.gencost = [2 0 0 3 0 1 0];\n"))
+    case = load_case(path)
+    assert (case.name, case.n_bus, case.n_branch) == ("tiny", 2, 1)
+    assert any("gencost" in n for n in case.notes)
+    pf = run_power_flow(case)
+    assert pf.mismatch < 1e-10
+    # another baseMVA with the same ohmic network (x in pu doubles): the same voltages
+    path.write_text(M_FILE.format(extra="").replace("mpc.baseMVA = 100;", "mpc.baseMVA = 200;")
+                    .replace("0, 0.1, 0", "0, 0.2, 0"))
+    pf200 = run_power_flow(load_case(path))
+    assert np.max(np.abs(pf200.vm - pf.vm)) < 1e-12 and np.max(np.abs(pf200.va - pf.va)) < 1e-12
+    path.write_text(M_FILE.format(extra="").replace("\t1.1\t0.9;  % load", "\t0.9;  % load"))
+    with pytest.raises(CaseFileError, match=r"tiny\.m:7: mpc\.bus: row of 12 values"):
+        load_case(path)
+    path.write_text(M_FILE.format(extra="mpc.gen(1, 2) = 10;\n"))
+    with pytest.raises(CaseFileError, match=r"tiny\.m:15: unsupported statement"):
+        load_case(path)
+    path.write_text(M_FILE.format(extra="").replace("0.1, 0", "0.1, zz"))
+    with pytest.raises(CaseFileError, match=r"tiny\.m:13: expected a number.*'zz'"):
+        load_case(path)
+    path.write_text(M_FILE.format(extra="mpc.dcline = [1 2 1 10 10];\n"))
+    with pytest.raises(UnsupportedRecordError, match=r"mpc\.dcline row 1.*tiny\.m:16"):
+        load_case(path)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        load_case(CaseSpec(str(path), drop_unsupported=True))
+    assert any(issubclass(w.category, UnsupportedRecordWarning) for w in caught)
+    path.write_text("not a case\n")
+    with pytest.raises(CaseFileError, match="not a MATPOWER case file"):
+        load_case(path)
+
+
+def test_dyr_errors_name_model_file_and_line(tmp_path):
+    raw = write_raw(tmp_path)
+    dyr = tmp_path / "small.dyr"
+    dyr.write_text("1 'GENROU' 1 6.5 0.03 0.4 0.05 4 0 1.8 1.7 0.3 0.55 0.25 0.2 0.1 0.3 /\n"
+                   "3 'REGCA1' 1 1 2 3\n 4 5 /\n")
+    with pytest.raises(UnsupportedRecordError, match=r"dyr model REGCA1 at bus 3 id 1 \("
+                       r".*small\.dyr:2\)"):
+        load_case(CaseSpec(str(raw), str(dyr)))
+    with pytest.warns(UnsupportedRecordWarning, match="REGCA1"):
+        case = load_case(CaseSpec(str(raw), str(dyr), drop_unsupported=True))
+    assert "GENROU x1" in case.notes[-1]
+    dyr.write_text("1 'GENROU' 1 6.5 0.03\n")
+    with pytest.raises(CaseFileError, match=r"small\.dyr:1: the record starting here never "
+                       "ends"):
+        load_case(CaseSpec(str(raw), str(dyr)))
+
+
+def test_scenario_case_mapping(tmp_path):
+    raw = write_raw(tmp_path)
+    (tmp_path / "small.dyr").write_text("1 'GENCLS' 1 6.0 0.0 /\n")
+    text = ("name: small\ncase: {raw: small.raw, dyr: small.dyr}\n"
+            "dynamics: case118_dynamics\nh: 0.01\ndt_control: 0.01\nt_end: 1.0\n")
+    (tmp_path / "s.yaml").write_text(text)
+    sc = load_scenario(tmp_path / "s.yaml")
+    assert isinstance(sc.case, CaseSpec) and sc.case.path == str(raw)
+    # a changed copy and the scenario as a file holds it keep the case mapping
+    assert sc.with_(t_end=0.5).case == sc.case
+    assert yaml.safe_load(yaml.safe_dump(sc.to_document()))["case"] == {
+        "raw": str(raw), "dyr": str(tmp_path / "small.dyr")}
+    (tmp_path / "s.yaml").write_text(text.replace("dyr: small.dyr", "dyr: small.dyr, x: 1"))
+    with pytest.raises(ScenarioError, match=r"'case\.x': unknown key"):
+        load_scenario(tmp_path / "s.yaml")
+    (tmp_path / "s.yaml").write_text(text.replace("small.raw", "nothing.raw"))
+    with pytest.raises(ScenarioError, match=r"nothing\.raw"):
+        load_scenario(tmp_path / "s.yaml")
+    with pytest.raises(CaseError, match=r"not '\.txt'"):
+        (tmp_path / "c.txt").write_text("x")
+        load_case(tmp_path / "c.txt")
+
