@@ -160,6 +160,8 @@ class Simulator:
             scenario = load_scenario(scenario)
         self.scenario = sc = scenario
         self.case = scenario_case(sc.case, sc.load_scale)
+        for note in self.case.notes:  # what the case reader ignored or approximated
+            log.info("case %s: %s", self.case.name, note)
         self.dyn = load_dynamics(sc.dynamics, self.case)
         self.pf = run_power_flow(self.case)
         case, pf, dyn = self.case, self.pf, self.dyn

@@ -4,11 +4,10 @@ Oracles (ANDES 2.0 in its own venv, scripts/andes_pf_oracle.py; under CI=true ne
 ANDES reads the same files with its own parsers and solves its power flow to 1e-12 pu, with
 its 1e-8 line regularization compensated; the product's power flow of each file equals it to
 1e-8 pu in |V| and 1e-8 rad in angle at every bus: IEEE 14, Kundur, NPCC and WECC (ANDES's
-raw files) and MATPOWER case14 and case300 (.m). Measured: at most 2.6e-12 (IEEE 14; ANDES
-stops at its 1e-12 mismatch), 8e-14 (case300), 3e-14 (WECC), 1e-14 or less elsewhere.
-MATPOWER's case118.m gives the same power flow as config/case118's CSV tables to machine
-precision. The readers' errors name file and line; unsupported records are refused, or
-dropped with a warning listing them.
+raw files, all v32), MATPOWER case14 and case300 (.m) and test/data/three_winding.raw (v33).
+The measured differences are in docs/cases.md (`-s` prints them). MATPOWER's case118.m gives
+the same power flow as config/case118's CSV tables to machine precision. The readers' errors
+name file and line; unsupported records are refused, or dropped with a warning listing them.
 """
 
 from __future__ import annotations
@@ -170,6 +169,15 @@ def test_small_raw_case_reads_and_solves(tmp_path):
     pf = run_power_flow(case)
     assert pf.mismatch < 1e-10
     assert pf.vm[2] == pytest.approx(1.01)
+    # a load's constant-current part becomes constant power at the file's VM (1.00 at bus
+    # 2), its constant-admittance part a bus shunt (YQ < 0: inductive)
+    path = write_raw(tmp_path)
+    path.write_text(path.read_text().replace("80.0, 20.0, 0.0, 0.0, 0.0, 0.0",
+                                             "80.0, 20.0, 5.0, 1.0, 3.0, -4.0"))
+    zip_case = load_case(path)
+    assert (zip_case.bus["PD"][1], zip_case.bus["QD"][1]) == (85.0, 21.0)
+    assert (zip_case.bus["GS"][1], zip_case.bus["BS"][1]) == (3.0, 6.0)
+    assert any("constant-current" in n and "[2]" in n for n in zip_case.notes)
 
 
 def test_raw_version_and_malformed_fields_are_named(tmp_path):
