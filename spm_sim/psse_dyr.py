@@ -29,7 +29,11 @@ class DyrRecord:
     bus: int | None  # None: the record names no bus (not a PSS/E model record)
     id: str
     line: int  # where the record starts
-    n_params: int
+    params: tuple[str, ...]  # the fields after the id, as written (numbers read by the model)
+
+    @property
+    def n_params(self) -> int:
+        return len(self.params)
 
 
 def read_dyr(path: Path | str) -> list[DyrRecord]:
@@ -79,7 +83,7 @@ def _record(path: Path, line: int, record: str) -> DyrRecord:
     if not rest:
         raise CaseFileError(path, line, f"record of {parts[1].strip()}: the machine id is "
                             "missing")
-    return DyrRecord(parts[1].strip(), bus, rest[0], line, len(rest) - 1)
+    return DyrRecord(parts[1].strip(), bus, rest[0], line, tuple(rest[1:]))
 
 
 def check_dyr(path: Path | str, drop_unsupported: bool = False) -> list[str]:

@@ -6,8 +6,10 @@ its 1e-8 line regularization compensated; the product's power flow of each file 
 1e-8 pu in |V| and 1e-8 rad in angle at every bus: IEEE 14, Kundur, NPCC and WECC (ANDES's
 raw files, all v32), MATPOWER case14 and case300 (.m) and test/data/three_winding.raw (v33).
 The measured differences are in docs/cases.md (`-s` prints them). MATPOWER's case118.m gives
-the same power flow as config/case118's CSV tables to machine precision. The readers' errors
-name file and line; unsupported records are refused, or dropped with a warning listing them.
+the same power flow as config/case118's CSV tables to machine precision. Kundur's raw file
+and GENCLS dyr run end to end offline and equal ANDES GENCLS on the same data. The readers'
+errors name file and line; unsupported records are refused, or dropped with a warning
+listing them.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import pytest
 import yaml
 from conftest import load_script
 
+from spm_sim import psse_raw
 from spm_sim.case import CaseSpec, load_case
 from spm_sim.case_io import (
     CaseError,
@@ -28,7 +31,10 @@ from spm_sim.case_io import (
     UnsupportedRecordWarning,
 )
 from spm_sim.powerflow import run_power_flow
+from spm_sim.psse_dyr import read_dyr
 from spm_sim.scenario import ScenarioError, load_scenario
+from spm_sim.simulator import Simulator
+from spm_sim.units import OMEGA_S
 
 PF_TOL = 1e-8
 ORACLE_FILES = ("ieee14/ieee14.raw", "kundur/kundur.raw", "npcc/npcc.raw", "wecc/wecc.raw",
@@ -115,6 +121,77 @@ def test_shipped_dyr_models_are_listed_and_others_refused(andes_cases):
     with pytest.raises(UnsupportedRecordError, match=r"Toggle.*ieee14\.dyr:\d+"):
         load_case(CaseSpec(str(andes_cases / "ieee14/ieee14.raw"),
                            str(andes_cases / "ieee14/ieee14.dyr")))
+
+
+# --------------------------------------------- Kundur from its raw and GENCLS dyr, offline
+def gencls_dynamics(case, raw, dyr) -> dict:
+    """A dynamics file (spm_sim.dynamics) of a raw case's GENCLS units: H and D from the dyr,
+    x'_d = the generator record's ZSORCE X on MBASE, as PSS/E's GENCLS takes it (the case
+    keeps no ZSORCE, so the raw generator records are read here). The classical model uses
+    x'_d, H and D only; the two-axis fields are placeholders the file format requires."""
+    _, sections = psse_raw._sections(raw, raw.read_text().split("\n"))
+    source = {r.int(0): (r.num(8), r.num(10))
+              for r in psse_raw._records(raw, "generator", sections["generator"])}
+    units = []
+    for rec in read_dyr(dyr):
+        if rec.model.upper() != "GENCLS":
+            continue
+        (row,) = np.flatnonzero(case.gen["GEN_BUS"] == rec.bus)
+        mva, x = source[rec.bus]
+        units.append({"gen": int(row), "bus": rec.bus, "mva": mva, "xd_p": x, "xq_p": x,
+                      "xd": 2 * x, "xq": 2 * x, "Td0_p": 1.0, "Tq0_p": 1.0,
+                      "H": float(rec.params[0]), "D": float(rec.params[1])})
+    return {"units": units}
+
+
+def test_kundur_gencls_runs_offline_and_equals_andes(andes_cases, tmp_path):
+    """ANDES's Kundur raw and GENCLS dyr (its Line 'Toggle' record dropped) end to end: the
+    scenario's case mapping, the power flow, classical machines, a fault and a line trip,
+    against ANDES GENCLS on the same data (scripts/andes_env.classical_spec, as
+    test_andes_crosscheck.py does for case118). The fault is x = 0.01 pu: with ANDES
+    Fault's default 1e-4 ANDES's Newton gives up at the fault (its step reduced to zero)."""
+    andes_env = load_script("andes_env")
+    raw, dyr = andes_cases / "kundur/kundur.raw", andes_cases / "kundur/kundur_gencls.dyr"
+    with pytest.warns(UnsupportedRecordWarning, match="Toggle"):
+        case = load_case(CaseSpec(str(raw), str(dyr), drop_unsupported=True))
+    (tmp_path / "kundur_gencls.yaml").write_text(yaml.safe_dump(gencls_dynamics(case, raw, dyr)))
+    (tmp_path / "kundur.yaml").write_text(yaml.safe_dump({
+        "name": "kundur_gencls_fault8",
+        "case": {"raw": str(raw), "dyr": str(dyr), "drop_unsupported": True},
+        "dynamics": "kundur_gencls.yaml", "machine_model": "classical",
+        "exciter_input": "none", "load_model": {"kind": "impedance"}, "h": 0.01,
+        "dt_control": 0.01, "t_end": 3.0, "controllers": {"default": "none"},
+        "solver": {"tol": 1e-10},
+        "events": [{"t": 0.5, "kind": "bus_fault", "bus": 8, "r": 0.0, "x": 0.01},
+                   {"t": 0.6, "kind": "fault_clear", "bus": 8},
+                   {"t": 0.6, "kind": "line_outage", "from_bus": 7, "to_bus": 8}]}))
+    with pytest.warns(UnsupportedRecordWarning):
+        sc = load_scenario(tmp_path / "kundur.yaml")
+        sim = Simulator(sc)
+    assert len(sim.dyn) == 4
+    t, omega, delta = [sim.t], [sim.snapshot().omega], [sim.snapshot().delta]
+    while not sim.done:
+        sim.advance()
+        snap = sim.snapshot()
+        t.append(sim.t)
+        omega.append(snap.omega)
+        delta.append(snap.delta)
+    t, omega_pu, delta = np.array(t), np.array(omega) / OMEGA_S, np.array(delta)
+    spec = andes_env.classical_spec(sim.case, sim.dyn, sc.events, sc.h, sc.t_end,
+                                    load_model=sc.load_model, tol=1e-10, max_iter=30,
+                                    honest=1, event_eps=1e-7)
+    spec["pflow_tol"] = 1e-12
+    out = andes_env.run_oracle(spec, tmp_path / "andes")
+    assert bool(out["converged"]), out["stderr"][-2000:]
+    rows = np.array([np.flatnonzero(np.abs(out["t"] - tk) <= 1e-6)[-1] for tk in t[1:]])
+    d_omega = np.max(np.abs(omega_pu[1:] - (out["omega"][rows] - 1.0)))
+    rel, rel_a = delta[1:] - delta[1:, :1], out["delta"][rows] - out["delta"][rows][:, :1]
+    d_angle = np.rad2deg(np.max(np.abs(rel - rel_a)))
+    print(f"Kundur GENCLS: max |d omega| {d_omega:.1e} pu, max |d(delta_j - delta_1)| "
+          f"{d_angle:.1e} deg")
+    # the run moves well beyond the tolerances: the comparison means something
+    assert np.max(np.abs(omega_pu)) > 1e-3 and np.rad2deg(np.ptp(rel, axis=0)).max() > 10
+    assert d_omega < 1e-5 and d_angle < 0.01
 
 
 # ----------------------------------------------------------------- small files, no oracle
