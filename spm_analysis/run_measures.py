@@ -25,6 +25,7 @@ import numpy as np
 from spm_analysis.damping import DampingSummary, damping_summary, max_coi_angle_deviation
 from spm_analysis.outputs import run_outputs
 from spm_sim.dynamics import case_machine_data
+from spm_sim.scenario import case_from_document
 from spm_sim.trajectory import Trajectory
 
 _LOG = logging.getLogger(__name__)
@@ -41,7 +42,9 @@ def machine_inertia(run: Trajectory) -> tuple[np.ndarray, str | None]:
     dynamics = run.metadata.scenario_value("dynamics")
     if case and dynamics:
         try:
-            h = np.asarray(case_machine_data(str(case), str(dynamics)).H, dtype=float)
+            # the scenario's case as its file holds it: a name, a path or a mapping
+            spec = case_from_document(case) if isinstance(case, dict) else str(case)
+            h = np.asarray(case_machine_data(spec, str(dynamics)).H, dtype=float)
         except (OSError, ValueError) as exc:
             return np.ones(run.n_machines), f"COI with equal weights: machine data not read ({exc})"
         if h.shape == (run.n_machines,):

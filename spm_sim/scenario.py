@@ -195,6 +195,12 @@ def case_document(case: str | CaseSpec) -> str | dict:
     return doc
 
 
+def case_from_document(value: object, src: Path = Path("<scenario>")) -> str | CaseSpec:
+    """A case as a scenario file holds it (a name or path, or the mapping) as Scenario.case;
+    paths relative to src's folder where they exist there (ScenarioError when malformed)."""
+    return _case(src, value)
+
+
 def _case(src: Path, value: object) -> str | CaseSpec:
     """A case name or path, or a mapping {raw, dyr, drop_unsupported} /
     {matpower, drop_unsupported} (its files relative to the scenario file allowed)."""

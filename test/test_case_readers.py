@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import yaml
 from conftest import load_script
 
+from spm_analysis.run_measures import machine_inertia
 from spm_sim import psse_raw
 from spm_sim.case import CaseSpec, load_case
 from spm_sim.case_io import (
@@ -34,6 +36,7 @@ from spm_sim.powerflow import run_power_flow
 from spm_sim.psse_dyr import read_dyr
 from spm_sim.scenario import ScenarioError, load_scenario
 from spm_sim.simulator import Simulator
+from spm_sim.trajectory import RunMetadata
 from spm_sim.units import OMEGA_S
 
 PF_TOL = 1e-8
@@ -360,6 +363,16 @@ def test_scenario_case_mapping(tmp_path):
     assert sc.with_(t_end=0.5).case == sc.case
     assert yaml.safe_load(yaml.safe_dump(sc.to_document()))["case"] == {
         "raw": str(raw), "dyr": str(tmp_path / "small.dyr")}
+    # a recording's scenario with a case mapping still gives the machines' inertia (COI)
+    unit = {"mva": 100.0, "xd": 1.8, "xq": 1.7, "xd_p": 0.3, "xq_p": 0.55, "Td0_p": 8.0,
+            "Tq0_p": 0.4}
+    (tmp_path / "small_dyn.yaml").write_text(yaml.safe_dump({"units": [
+        {"gen": 0, "H": 3.0, **unit}, {"gen": 1, "H": 5.0, **unit}]}))
+    recorded = yaml.safe_dump({"case": {"raw": str(raw), "dyr": str(tmp_path / "small.dyr")},
+                               "dynamics": str(tmp_path / "small_dyn.yaml")})
+    h, why = machine_inertia(SimpleNamespace(metadata=RunMetadata(scenario_yaml=recorded),
+                                             n_machines=2))
+    assert why is None and h.tolist() == [3.0, 5.0]
     (tmp_path / "s.yaml").write_text(text.replace("dyr: small.dyr", "dyr: small.dyr, x: 1"))
     with pytest.raises(ScenarioError, match=r"'case\.x': unknown key"):
         load_scenario(tmp_path / "s.yaml")
