@@ -383,3 +383,19 @@ def test_scenario_case_mapping(tmp_path):
         (tmp_path / "c.txt").write_text("x")
         load_case(tmp_path / "c.txt")
 
+
+
+def test_scenario_case_as_a_file_path(tmp_path):
+    (tmp_path / "tiny.m").write_text(M_FILE.format(extra=""))
+    write_raw(tmp_path)
+    for name, n_bus in (("tiny.m", 2), ("small.raw", 3)):
+        (tmp_path / "s.yaml").write_text(f"name: s\ncase: {name}\ndynamics: case118_dynamics\n"
+                                         "h: 0.01\ndt_control: 0.01\nt_end: 1.0\n")
+        sc = load_scenario(tmp_path / "s.yaml")
+        assert sc.case == str(tmp_path / name)
+        assert load_case(sc.case).n_bus == n_bus
+    (tmp_path / "s.yaml").write_text("name: s\ncase: {matpower: small.raw}\n"
+                                     "dynamics: case118_dynamics\nh: 0.01\ndt_control: 0.01\n"
+                                     "t_end: 1.0\n")
+    with pytest.raises(ScenarioError, match=r"'case\.matpower': expected a \.m file"):
+        load_scenario(tmp_path / "s.yaml")
