@@ -42,9 +42,10 @@ from spm_sim.units import OMEGA_S
 PF_TOL = 1e-8
 ORACLE_FILES = ("ieee14/ieee14.raw", "kundur/kundur.raw", "npcc/npcc.raw", "wecc/wecc.raw",
                 "matpower/case14.m", "matpower/case300.m")
-# ours: a 3-winding transformer (star bus) and a phase shifter, none of ANDES's cases has
-# them. No magnetizing admittance: ANDES 2.0 puts it on both ends of its Line (docs/cases.md)
-# and CW = 1 with WINDV2 = 1 on the 2-winding unit (ANDES reads CW = 1 as the tap WINDV1).
+# ours: a 3-winding transformer (star bus), a phase shifter and a transformer with taps in kV
+# and its impedance on its own MVA and kV (CW = 2, CZ = 2), which ANDES's cases lack. No
+# magnetizing admittance: ANDES 2.0 puts it on both ends of its Line (docs/cases.md); WINDV2 =
+# 1 with CW = 1 (ANDES reads CW = 1 as the tap WINDV1 alone).
 THREE_WINDING = Path(__file__).parent / "data" / "three_winding.raw"
 
 
