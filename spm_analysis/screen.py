@@ -49,6 +49,7 @@ from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
 from spm_sim.scenario import ScenarioError, load_scenario
 from spm_sim.simulator import Simulator
+from spm_sim.spm_model import EXCITER_INPUTS
 
 LOG = logging.getLogger("spm_aec.screen")
 DEFAULTS = ScreenOptions()
@@ -115,6 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--load-scale", type=float, default=None, metavar="X",
                    help="the scenario at another loading: every load and dispatch times X, "
                         "the power flow solved again (scenario key load_scale)")
+    p.add_argument("--exciter-input", default=None, choices=EXCITER_INPUTS,
+                   help="the scenario with another exciter_input, e.g. avr_summing (u at the "
+                        "IEEE exciter's summing junction: the evaluation's reading (b), with "
+                        "--params config/controllers_avr_summing.yaml)")
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: the report from the results stored in OUT")
     p.add_argument("--write-scenarios", action="store_true",
@@ -155,6 +160,8 @@ def plan_tasks(args: argparse.Namespace) -> tuple[list[ScreenTask], ContingencyS
     base = load_scenario(args.scenario)
     if args.load_scale is not None:
         base = base.with_(load_scale=args.load_scale)
+    if args.exciter_input is not None:
+        base = base.with_(exciter_input=args.exciter_input)
     Simulator(base)  # the base case must initialize (power flow, machines)
     contingencies = contingency_set(args.contingency_set, base)
     if args.split:
@@ -188,6 +195,16 @@ def plan_tasks(args: argparse.Namespace) -> tuple[list[ScreenTask], ContingencyS
     return tasks, contingencies, Path(params_file)
 
 
+def _last_run(path: Path, command: str, engine: dict) -> tuple[str, dict]:
+    """The command and engine figures of the screen that last ran into this directory (its
+    screen.json), else the given ones."""
+    try:
+        last = json.loads(path.read_text())
+        return last["command"], last["engine"]
+    except (OSError, ValueError, KeyError):
+        return command, engine
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO: every worker's life
@@ -217,12 +234,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = store.read_rows()
     keys = {t.key for t in tasks}
     rows = [r for r in rows if r["key"] in keys]
+    command = "spm_aec screen " + shlex.join(sys.argv[2:] if argv is None else argv)
+    engine_figures = asdict(engine)
+    if args.report_only:  # the report of the run that computed the results, written anew
+        command, engine_figures = _last_run(args.out / "screen.json", command, engine_figures)
     definition = {
-        "command": "spm_aec screen " + shlex.join(sys.argv[2:] if argv is None else argv),
+        "command": command,
         "scenario": args.scenario, "set": contingencies.name, "controllers": kinds,
         "params_file": str(params_file), "options": options_from(args).to_dict(),
         "contingencies": len(contingencies), "skipped": contingencies.skipped,
-        "engine": asdict(engine),
+        "engine": engine_figures,
     }
     (args.out / "screen.json").write_text(json.dumps(definition, indent=1) + "\n")
     report = write_report(args.out, rows, definition, tasks)

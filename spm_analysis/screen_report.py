@@ -242,8 +242,8 @@ def write_report(out: Path, rows: list[dict[str, Any]], definition: dict[str, An
     comparisons = {k: comparison(k, table, tol, hi) for k in kinds if k != REFERENCE}
     if REFERENCE in table and comparisons:
         lines += ["## Against the IEEE exciters", "",
-                  "| controller | faults compared | CCT ≥ IEEE (within tolerance) | "
-                  "shorter by more | longer by more | median ΔCCT ms | faults with a CCT "
+                  "| controller | faults compared | CCT ≥ IEEE | shorter | longer | "
+                  "median ΔCCT ms | faults with a CCT "
                   "below the bracket's end | of those shorter / longer | their median ΔCCT "
                   "ms | worst ΔCCT ms (contingency) | σ_env better | stable where IEEE is "
                   "not | unstable where IEEE is stable |",
@@ -315,9 +315,12 @@ def verdict(comparisons: dict[str, dict], tol: float, definition: dict) -> list[
         if not c["faults"]:
             continue
         parts.append(
-            f"with {_label(kind)} the CCT is at least the IEEE exciters' (within "
-            f"{1e3 * tol:g} ms) on {c['cct_not_shorter']} of {c['faults']} faults "
-            f"({100 * c['cct_not_shorter'] / c['faults']:.0f} %); of the "
+            f"with {_label(kind)} the CCT is at least the IEEE exciters' on "
+            f"{c['cct_not_shorter']} of {c['faults']} faults "
+            f"({100 * c['cct_not_shorter'] / c['faults']:.0f} %)"
+            + (f", shorter on {c['cct_shorter']} (worst {_ms(c['worst_diff'])} ms, the "
+               f"bisection's step being {1e3 * tol:g} ms)" if c["cct_shorter"] else "")
+            + f"; of the "
             f"{c['informative']} faults whose CCT is below the bracket's end with either, "
             f"it is shorter on {c['informative_shorter']} and longer on "
             f"{c['informative_longer']} (median {_ms(c['informative_median_diff'])} ms); its "
