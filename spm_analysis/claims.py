@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -48,6 +49,10 @@ TABLE_II_AGREEMENT = 0.75  # share of the 36 cells (a partial agreement counts h
 SIMILAR_FACTOR = 2.0  # "similar" / "slightly bigger": within this factor
 PRINTED_TUNABLES = ("c1", "mu1", "mu2")  # Remark 5: "only three parameters to be tuned"
 STRESS_SEARCH_CSV = "tuning/stress_search.csv"  # under docs/
+# under docs/: each reading's n-1 screen with its recommended parameters (docs/screening.md;
+# "The evaluation's screens" there), read from its summary.json and screen.json
+SCREENS = {"a": "screening/n-1", "b": "screening/n-1-b"}
+SCREEN_CCT_SHARE = 0.9  # large_disturbances: CCT not shorter than IEEE's on this share of faults
 
 
 @dataclass(frozen=True)
@@ -337,7 +342,39 @@ def large_disturbances(ev: Evaluation, reading: str, setting: str) -> Check:
                      f"{'stable' if is_stable(trio['none']) else 'NOT stable'}")
     if not stable:
         return Check(None, "no large-disturbance scenario run")
+    if setting == "recommended":
+        screened, text = screen_check(reading)
+        texts.append(text)
+        stable.append(screened is not False)
     return Check(all(stable), "; ".join(texts))
+
+
+@functools.cache
+def screen_check(reading: str) -> tuple[bool | None, str]:
+    """The reading's n-1 screen with its recommended parameters, against the IEEE exciters:
+    holds when the AEC loses synchronism at the fixed clearing time nowhere the exciters keep
+    it, and its CCT is not shorter than theirs on at least SCREEN_CCT_SHARE of the faults.
+    None: not screened (the rule is then the scenarios')."""
+    directory = docs_dir() / SCREENS[reading]
+    try:
+        definition = json.loads((directory / "screen.json").read_text())
+        c = json.loads((directory / "summary.json").read_text())["aec"]
+    except (OSError, KeyError, ValueError):
+        return None, "n-1 screen: not run for this reading"
+    expected = READINGS[reading].params
+    if Path(definition["params_file"]).name != expected:
+        return None, (f"n-1 screen: made with {Path(definition['params_file']).name}, not "
+                      f"{expected}")
+    opt = definition["options"]
+    share = c["cct_not_shorter"] / max(c["faults"], 1)
+    holds = c["stable_ref_not_here"] == 0 and share >= SCREEN_CCT_SHARE
+    return holds, (
+        f"n-1 screen (docs/{SCREENS[reading]}/report.md, {c['faults']} faults cleared by "
+        f"tripping the branch): AEC's CCT at least the IEEE exciters' on "
+        f"{c['cct_not_shorter']} ({100 * share:.0f} %), worst {1e3 * c['worst_diff']:+.0f} ms "
+        f"({c['worst']}; the bisection's step {1e3 * opt['cct_tol']:g} ms); σ_env better on "
+        f"{c['sigma_better']} of {c['damped_both']}; at {1e3 * opt['t_clear']:g} ms clearing "
+        f"synchronism lost where the IEEE exciters keep it on {c['stable_ref_not_here']}")
 
 
 # ----------------------------------------------------------------------------- claims
@@ -424,7 +461,10 @@ CLAIMS: tuple[Claim, ...] = (
           "(docs/controllers.md, \"Assumption 1 and ϑ2\"). The linear model follows the "
           "simulator (test_small_signal.py)."),
     Claim("large_disturbances", "VI", "is able to keep the system stable also in case of "
-          "large critical disturbances", "AEC stable in S2, S3 and the stressed S2",
+          "large critical disturbances", "AEC stable in S2, S3 and the stressed S2; with "
+          "the recommended setting, where the reading's n-1 screen was run, no fault lost "
+          "at its fixed clearing time that the IEEE exciters hold, and a CCT at least theirs "
+          f"on {100 * SCREEN_CCT_SHARE:.0f} % of its faults",
           large_disturbances, tuple((s, "damping") for s in LARGE_DISTURBANCES)),
 )
 
