@@ -50,7 +50,8 @@
       e_q_prime: .nan
     aec:                           # eq. (17); recommended setting (docs/controllers.md,
                                    # "Tuning"; scripts/tune_aec.py --study check)
-      c1: 5.0
+      c1: 20.0                     # 5 on S2 alone; 20 on the n-1 set with the limit below
+                                   # (docs/controllers.md, "Choosing the limit")
       mu1: 0.01
       mu2: 0.01
       gains: [100.0, 100.0, 100.0, 100.0, 100.0]   # adaptation gain per law (paper: 1)

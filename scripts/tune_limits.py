@@ -19,15 +19,15 @@ critical clearing times are shorter by more than the tolerance, the median and w
 how often σ_env is better, stability lost where the exciters keep it. A candidate `meets` the
 goal when no CCT is shorter than the exciters' by more than the bisection's tolerance (5 ms:
 a difference of one tolerance is within what the bisection resolves), none loses
-synchronism where they keep it, and σ_env is better on at least 90 % of the contingencies.
+synchronism where they keep it, σ_env is better on at least 90 % of the contingencies, and
+the closed loop's least-damped electromechanical ζ sampled at the control period (`spm_aec
+eig`, docs/small_signal.md) is not below the exciters'. The limits do not change that ζ (u = 0
+inside them at the equilibrium); the AEC's own parameters (the c1 candidates) do.
 
 Writes OUT/limit_modes.csv (a row per split, load scale and candidate; the rows of other
 splits and scales already there are kept) and OUT/limit_modes_<split>.png (median σ_env
 against the median ΔCCT of the faults whose CCT is below the bracket's end, and against the
-worst ΔCCT), and prints the table. The small-signal least-damped ζ is
-not a criterion here: every candidate has u = 0 inside its limits at the equilibrium, so the
-linearization (aec_node/small_signal.py) is the same for all. The script prints figures; it
-asserts nothing.
+worst ΔCCT), and prints the table. The script prints figures; it asserts nothing.
 """
 
 from __future__ import annotations
@@ -35,9 +35,12 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
+import json
 import logging
 import math
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +51,7 @@ import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import yaml  # noqa: E402
 
 from aec_node.settings import read_parameters_file  # noqa: E402
 from spm_analysis.screen_engine import run_tasks  # noqa: E402
@@ -61,23 +65,31 @@ from spm_sim.scenario import load_scenario  # noqa: E402
 LOG = logging.getLogger("tune_limits")
 
 # name -> (what it is, the parameters changed from config/controllers.yaml); each sets the
-# whole limit group, so that a candidate stays the same setting when the shipped one changes
+# whole limit group and the AEC's c1, so that a candidate stays the same setting when the
+# shipped one changes
 _FORCING = {"mode": "forcing", "forcing_v_t": 0.9, "forcing_hold_s": 0.5, "forcing_gain": 0.0}
+_C1_BEFORE = {"c1": 5.0}  # the AEC's c1 chosen on S2 alone (scripts/tune_aec.py RECOMMENDED)
 CANDIDATES: dict[str, tuple[str, dict[str, dict[str, Any]]]] = {
-    "band": ("|u| <= 0.1 pu always (symmetric; the setting before boost)",
-             {"limit": _FORCING | {"mode": "symmetric"}}),
-    "forcing": ("|u| <= 0.1, up to the ceiling while V_t < 0.9 V_t0 and 0.5 s after",
-                {"limit": _FORCING}),
-    "boost": ("forcing, and u >= 50 (V_t0 - V_t) while forcing (a regulator's demand)",
-              {"limit": _FORCING | {"forcing_gain": 50.0}}),
-    "boost_long": ("forcing below 0.95 V_t0 and 1 s after, u >= 50 (V_t0 - V_t) meanwhile",
+    "band": ("|u| <= 0.1 pu always (symmetric; the setting before boost), c1 = 5",
+             {"limit": _FORCING | {"mode": "symmetric"}, "aec": _C1_BEFORE}),
+    "forcing": ("|u| <= 0.1, up to the ceiling while V_t < 0.9 V_t0 and 0.5 s after, c1 = 5",
+                {"limit": _FORCING, "aec": _C1_BEFORE}),
+    "boost": ("forcing, and u >= 50 (V_t0 - V_t) while forcing (a regulator's demand), c1 = 5",
+              {"limit": _FORCING | {"forcing_gain": 50.0}, "aec": _C1_BEFORE}),
+    "boost_long": ("forcing below 0.95 V_t0 and 1 s after, u >= 50 (V_t0 - V_t) meanwhile, "
+                   "c1 = 5",
                    {"limit": _FORCING | {"forcing_v_t": 0.95, "forcing_hold_s": 1.0,
-                                         "forcing_gain": 50.0}}),
-    "boost_200": ("forcing, and u >= 200 (V_t0 - V_t) while forcing (AC4C's K_A)",
-                  {"limit": _FORCING | {"forcing_gain": 200.0}}),
-    "ceiling": ("the unit's own field-voltage floor and ceiling, always",
-                {"limit": _FORCING | {"mode": "ceiling"}}),
+                                         "forcing_gain": 50.0}, "aec": _C1_BEFORE}),
+    "boost_200": ("forcing, and u >= 200 (V_t0 - V_t) while forcing (AC4C's K_A), c1 = 5",
+                  {"limit": _FORCING | {"forcing_gain": 200.0}, "aec": _C1_BEFORE}),
+    "ceiling": ("the unit's own field-voltage floor and ceiling, always, c1 = 5",
+                {"limit": _FORCING | {"mode": "ceiling"}, "aec": _C1_BEFORE}),
+    "boost_c1_20": ("boost, and the AEC's c1 = 20",
+                    {"limit": _FORCING | {"forcing_gain": 50.0}, "aec": {"c1": 20.0}}),
+    "boost_c1_30": ("boost, and the AEC's c1 = 30",
+                    {"limit": _FORCING | {"forcing_gain": 50.0}, "aec": {"c1": 30.0}}),
 }
+SHIPPED = "boost_c1_20"  # the candidate config/controllers.yaml holds (docs/controllers.md)
 SCENARIO = "s2_fault_bus1"
 SET = "n-1"
 SIGMA_SHARE = 0.9  # `meets`: sigma_env better than the exciters' on at least this share
@@ -87,7 +99,7 @@ COLUMNS = ["split", "load_scale", "candidate", "description", "contingencies", "
            "sigma_env_median", "sigma_env_median_ieee", "zeta_min_median",
            "zeta_min_median_ieee",
            "unstable_where_ieee_stable", "stable_where_ieee_not", "efd_effort_median",
-           "meets"]
+           "eig_zeta", "eig_zeta_sampled", "eig_zeta_ieee", "meets"]
 
 
 def candidate_parameters(base: dict[str, Any], changes: dict[str, dict[str, Any]]) -> dict:
@@ -107,14 +119,37 @@ def _median(values: list[float]) -> float:
     return finite[mid] if len(finite) % 2 else 0.5 * (finite[mid - 1] + finite[mid])
 
 
+def least_damped_zeta(parameters: dict | None, kind: str, load_scale: float
+                      ) -> tuple[float, float]:
+    """The least-damped electromechanical mode's ζ of the closed loop at the operating point,
+    continuous and sampled at the control period (`spm_aec eig`, docs/small_signal.md)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        params = Path(tmp) / "controllers.yaml"
+        params.write_text(yaml.safe_dump(parameters or {}))
+        scenario = Path(tmp) / "scenario.yaml"
+        doc = load_scenario(SCENARIO).with_(load_scale=load_scale).to_document()
+        scenario.write_text(yaml.safe_dump(doc))
+        subprocess.run([sys.executable, "-m", "spm_analysis.cli", "eig", str(scenario),
+                        "--controller", kind, "--params", str(params), "--out", tmp],
+                       check=True, capture_output=True, cwd=REPO)
+        result = json.loads((Path(tmp) / "eig.json").read_text())
+
+    def least(modes: list[dict]) -> float:
+        return min(m["damping_ratio"] for m in modes if m["electromechanical"])
+    return least(result["modes"]), least(result["sampled"]["modes"])
+
+
 def candidate_row(name: str, rows: list[dict], reference: list[dict], options: ScreenOptions,
-                  split: str, load_scale: float) -> dict[str, Any]:
+                  split: str, load_scale: float, parameters: dict) -> dict[str, Any]:
     table = by_kind(reference) | {"aec": by_kind(rows).get("aec", {})}
     c = comparison("aec", table, options.cct_tol, options.cct_bracket[1])
     mine = list(table["aec"].values())
     within_tol = all(d >= -options.cct_tol * (1 + 1e-9) for d in c["diff"].values())
+    zeta, zeta_sampled = least_damped_zeta(parameters, "aec", load_scale)
+    zeta_ieee = least_damped_zeta(None, "none", load_scale)[1]
     meets = (within_tol and c["stable_ref_not_here"] == 0
-             and c["damped_both"] > 0 and c["sigma_better"] >= SIGMA_SHARE * c["damped_both"])
+             and c["damped_both"] > 0 and c["sigma_better"] >= SIGMA_SHARE * c["damped_both"]
+             and zeta_sampled >= zeta_ieee - 1e-4)
     return {
         "split": split, "load_scale": load_scale, "candidate": name,
         "description": CANDIDATES[name][0], "contingencies": c["common"],
@@ -130,6 +165,7 @@ def candidate_row(name: str, rows: list[dict], reference: list[dict], options: S
         "unstable_where_ieee_stable": c["stable_ref_not_here"],
         "stable_where_ieee_not": c["stable_here_not_ref"],
         "efd_effort_median": _median([r["efd_effort"] for r in mine]),
+        "eig_zeta": zeta, "eig_zeta_sampled": zeta_sampled, "eig_zeta_ieee": zeta_ieee,
         "meets": meets,
     }
 
@@ -145,10 +181,10 @@ def screen(args: argparse.Namespace, load_scale: float, store: ResultStore) -> l
     options = ScreenOptions()
     shipped = read_parameters_file(config_dir() / "controllers.yaml")
     reference = [ScreenTask(base, c, "none", shipped, options) for c in contingencies]
-    per_candidate = {
-        name: [ScreenTask(base, c, "aec", candidate_parameters(shipped, CANDIDATES[name][1]),
-                          options) for c in contingencies]
-        for name in args.candidates}
+    parameters = {name: candidate_parameters(shipped, CANDIDATES[name][1])
+                  for name in args.candidates}
+    per_candidate = {name: [ScreenTask(base, c, "aec", parameters[name], options)
+                            for c in contingencies] for name in args.candidates}
     tasks = reference + [t for ts in per_candidate.values() for t in ts]
     LOG.info("load scale %g: %d contingencies × (IEEE + %d candidates) = %d tasks", load_scale,
              len(contingencies), len(per_candidate), len(tasks))
@@ -160,7 +196,7 @@ def screen(args: argparse.Namespace, load_scale: float, store: ResultStore) -> l
         return [stored[t.key] for t in ts if t.key in stored]
 
     return [candidate_row(name, rows_of(ts), rows_of(reference), options, args.split,
-                          load_scale) for name, ts in per_candidate.items()]
+                          load_scale, parameters[name]) for name, ts in per_candidate.items()]
 
 
 def write_csv(path: Path, rows: list[dict]) -> list[dict]:
@@ -180,6 +216,9 @@ def write_csv(path: Path, rows: list[dict]) -> list[dict]:
 
 
 def _number(text: str) -> float | int:
+    """A CSV cell as a number; an empty cell (a column a row was written without) is NaN."""
+    if not text:
+        return math.nan
     try:
         return int(text)
     except ValueError:
@@ -214,7 +253,7 @@ def plot(path: Path, rows: list[dict], split: str) -> None:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("median σ_env, 1/s (lower: better damped)")
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"AEC output-limit candidates, n-1 {split} half: green = meets the goal")
+    fig.suptitle(f"AEC candidates (output limit, c1), n-1 {split} half: green = meets the goal")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -223,15 +262,16 @@ def plot(path: Path, rows: list[dict], split: str) -> None:
 def print_table(rows: list[dict]) -> None:
     print("| candidate | load | faults | CCT shorter / longer | below the bracket's end: "
           "median ΔCCT ms | worst ΔCCT ms (contingency) | σ_env better | median σ_env (IEEE) |"
-          " lost where IEEE holds | meets |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          " lost where IEEE holds | least-damped ζ, sampled (IEEE) | meets |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['candidate']} | {r['load_scale']:g} | {r['faults']} | {r['cct_shorter']} "
               f"/ {r['cct_longer']} | {r['informative_median_dcct_ms']:+.0f} "
               f"(of {r['informative']}) | {r['worst_dcct_ms']:+.0f} "
               f"({r['worst_contingency']}) | {r['sigma_better']} of {r['damped_both']} | "
               f"{r['sigma_env_median']:.3f} ({r['sigma_env_median_ieee']:.3f}) | "
-              f"{r['unstable_where_ieee_stable']} | {'yes' if r['meets'] else 'no'} |")
+              f"{r['unstable_where_ieee_stable']} | {r['eig_zeta_sampled']:.4f} "
+              f"({r['eig_zeta_ieee']:.4f}) | {'yes' if r['meets'] else 'no'} |")
 
 
 def main() -> int:

@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import yaml
 from test_controllers import DT, PARAMS, measurement
 
 from aec_node.controllers import make_controller
@@ -92,28 +93,35 @@ def test_bad_option_values_are_clear_errors(key, value, match):
         settings_from_dict({"aec": {key: value}})
 
 
-def _tune_module():
+def _script_module(name: str):
     import importlib.util
-    spec = importlib.util.spec_from_file_location("tune_aec", ROOT / "scripts" / "tune_aec.py")
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
 
 
 def test_parameter_files_hold_the_paper_law_and_the_recommended_setting():
-    """controllers_paper.yaml = the code defaults (the paper); controllers.yaml (the controller
-    as the excitation system, the default) and controllers_avr_summing.yaml = the setting
-    scripts/tune_aec.py measured, differing only in the output gain (1 as the E_fd offset,
-    1/K_A of the AC4C at the summing junction)."""
+    """controllers_paper.yaml = the code defaults (the paper); controllers_avr_summing.yaml =
+    the setting scripts/tune_aec.py measured on S2, with the output gain 1/K_A of the AC4C at
+    the summing junction; controllers.yaml (the controller as the excitation system, the
+    default) = that setting with scripts/tune_limits.py's chosen candidate on the n-1 set
+    (its limit group and c1)."""
     paper = load_parameters_file(ROOT / "config" / "controllers_paper.yaml")
     assert paper.aec == AecSettings()
-    a = load_parameters_file(ROOT / "config" / "controllers.yaml").aec
+    shipped = yaml.safe_load((ROOT / "config" / "controllers.yaml").read_text())
+    shipped = shipped["/**"]["ros__parameters"]
+    a = settings_from_dict(shipped).aec
     b = load_parameters_file(ROOT / "config" / "controllers_avr_summing.yaml").aec
-    tune = _tune_module()
+    tune = _script_module("tune_aec")
+    limits = _script_module("tune_limits")
     assert (a.output_gain, b.output_gain) == (1.0, tune.RECOMMENDED_OUTPUT_GAIN["b"])
     assert b.output_gain == pytest.approx(1 / 200)
-    expected = settings_from_dict({"aec": tune.RECOMMENDED}).aec
-    assert replace(a, output_gain=1.0) == replace(b, output_gain=1.0) == expected
+    on_s2 = settings_from_dict({"aec": tune.RECOMMENDED}).aec
+    assert replace(b, output_gain=1.0) == on_s2
+    chosen = limits.CANDIDATES[limits.SHIPPED][1]
+    assert replace(a, c1=on_s2.c1) == on_s2 and a.c1 == chosen["aec"]["c1"]
+    assert shipped["limit"] == chosen["limit"]
     for layout, name in (("a", "controllers.yaml"), ("b", "controllers_avr_summing.yaml")):
         rnc = load_parameters_file(ROOT / "config" / name).rnc
         assert rnc == settings_from_dict({"rnc": tune.RNC_RECOMMENDED[layout]}).rnc, layout

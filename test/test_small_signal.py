@@ -16,6 +16,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -296,13 +297,16 @@ def test_shipped_settings_are_stable_at_the_equilibrium(exciter_input, kind):
 
 
 def test_aec_with_theta2_at_its_nominal_value_is_unstable_at_the_equilibrium(tmp_path):
-    """The finding behind nominal_scale: ϑ̂2(0) = ϑ2* (Assumption 1's term) gives real modes
-    in the right half-plane (+1.44 1/s on S2 when this was written)."""
+    """The finding behind nominal_scale: with the gains chosen on S2 (c1 = 5), ϑ̂2(0) = ϑ2*
+    (Assumption 1's term) gives real modes in the right half-plane (+1.44 1/s on S2 when this
+    was written). The shipped c1 = 20 happens to hold them (docs/controllers.md)."""
     text = DEFAULT_PARAMS.read_text()
     old = "nominal_scale: [1.0, 0.0, 1.0, 1.0, 1.0]"
     assert old in text
+    text = re.sub(r"(\n\s+c1:) [0-9.]+", r"\1 5.0", text, count=1)
     params = tmp_path / "theta2_nominal.yaml"
     params.write_text(text.replace(old, "nominal_scale: [1.0, 1.0, 1.0, 1.0, 1.0]"))
+    assert load_parameters_file(params).aec.c1 == 5.0
     sc = load_scenario("s2_fault_bus1").with_(exciter_input="controller_es",
                                               controllers={"default": "aec"})
     assert _max_real_part(sc, params) > 0.5
