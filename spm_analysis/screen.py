@@ -2,7 +2,7 @@
 
     spm_aec screen SCENARIO --set n-1 --controllers none,aec,rnc --out DIR
                    [--params FILE] [--workers N | --scheduler tcp://HOST:PORT]
-                   [--only ID ...] [--limit N] [--t-clear S] [--no-cct] [--report-only]
+                   [--only ID ...] [--limit N] [--t-clear S] [--no-cct] [--report-only] [--prune]
 
 SCENARIO gives the grid, its data, the plant's options and the step (its own events are
 replaced by each contingency's). --set is a generated set (bus-faults, n-1, load-steps,
@@ -122,6 +122,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "--params config/controllers_avr_summing.yaml)")
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: the report from the results stored in OUT")
+    p.add_argument("--prune", action="store_true",
+                   help="afterwards drop the stored results this screen's tasks do not use "
+                        "(older code, parameters or options; with --only or --limit, every "
+                        "other contingency's), so OUT holds one row per contingency and kind")
     p.add_argument("--write-scenarios", action="store_true",
                    help="also write each contingency's fixed-clearing run as a scenario file, "
                         "OUT/scenarios/<id>.yaml, for `spm_aec run` (through ROS)")
@@ -231,9 +235,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             LOG.warning("interrupted: the results so far are in %s; rerun to go on",
                         store.directory)
             return 130
-    rows = store.read_rows()
     keys = {t.key for t in tasks}
-    rows = [r for r in rows if r["key"] in keys]
+    if args.prune:
+        LOG.info("pruned %d stored results this screen does not use", store.keep_only(keys))
+    rows = [r for r in store.read_rows() if r["key"] in keys]
     command = "spm_aec screen " + shlex.join(sys.argv[2:] if argv is None else argv)
     engine_figures = asdict(engine)
     if args.report_only:  # the report of the run that computed the results, written anew

@@ -7,7 +7,8 @@ part written to a temporary name and renamed into place, so a screen stopped at 
 what is missing. A key is stored once: a row whose key is already stored is dropped (a
 task retried after a lost worker may report twice). Rows with `error` set are kept (the
 report lists them) but do not count as done: a rerun computes them again, and the newer row
-wins when the dataset is read.
+wins when the dataset is read. `keep_only` drops the rows a screen no longer uses (results of
+older code or parameters), so that the directory holds one row per contingency and kind.
 
 Any Parquet reader opens the directory (pyarrow.dataset, pandas.read_parquet, polars,
 DuckDB's read_parquet('DIR/*.parquet')).
@@ -134,3 +135,22 @@ class ResultStore:
             raise StoreError(f"{self.directory}: cannot write results ({exc.strerror})") from exc
         LOG.debug("wrote %d rows to %s", len(self._pending), name)
         self._pending = []
+
+    def keep_only(self, keys: set[str]) -> int:
+        """Rewrite the dataset with the rows of these keys alone (results of older code,
+        parameters or options dropped), as one part; the number of rows dropped. The new part
+        is in place before the old ones go, and a key read twice is one row, so a stop in
+        between loses nothing."""
+        self.flush()
+        old = self.parts()
+        rows = self.read_rows()
+        kept = [r for r in rows if r["key"] in keys]
+        if len(kept) == len(rows):
+            return 0
+        self._pending = kept
+        self.flush()
+        for part in old:
+            part.unlink()
+        self.done = {r["key"] for r in kept if not r["error"]}
+        self._stored = {r["key"] for r in kept}
+        return len(rows) - len(kept)

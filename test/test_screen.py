@@ -159,6 +159,12 @@ def test_the_command_screens_reports_and_a_rerun_computes_only_what_is_missing(t
     assert all(kept[r["key"]] == r["finished_unix"] for r in first)  # not computed again
     definition = yaml.safe_load((tmp_path / "screen.json").read_text())
     assert definition["engine"]["submitted"] == 2 and definition["engine"]["skipped"] == 2
+    # --prune with the first screen's tasks alone: bus 10's rows go, bus 89's stay as they were
+    assert screen.main([*args, "--report-only", "--prune"]) == 0
+    pruned = ResultStore(tmp_path / "results")
+    assert len(pruned.parts()) == 1
+    assert {r["key"]: r["finished_unix"] for r in pruned.read_rows()} == {
+        r["key"]: r["finished_unix"] for r in first}
 
 
 def test_a_unit_trip_is_screened_without_a_cct_and_without_the_tripped_unit(tmp_path):
