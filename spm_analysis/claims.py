@@ -8,6 +8,9 @@ the resolutions of spm_analysis.ranking (docs/metrics.md): a tie within the reso
 as "best", "better" means by more than the resolution. A run is *stable* when it reached its
 horizon without loss of synchronism (|δ_j - δ_COI| ≤ π) and, where its damping was measured,
 its COI-relative speeds decay (σ_env < -SIGMA_RESOLUTION).
+
+Longer than 500 lines because it holds the fifteen claims' rules next to the table that names
+them (CLAIMS); split, a claim's wording would sit apart from the rule that judges it.
 """
 
 from __future__ import annotations

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -164,21 +165,38 @@ class CommandGate:
         return math.copysign(limit, u)
 
 
-def input_limits(document: dict, kinds: list[str]) -> np.ndarray:
+# the kinds whose u the shared `limit` group bounds (aec_node.base.OutputLimit); a plug-in
+# kind has its symmetric u_max only
+FIELD_LIMITED_KINDS = ("aec", "rnc")
+
+
+def input_limits(document: dict, kinds: list[str],
+                 field_limits: Sequence[tuple[float, float]] | None = None) -> np.ndarray:
     """Each machine's |u| limit for the plant: the u_max its controller is configured with
     (u_max of its kind's section of the parameters file: aec.u_max, rnc.u_max, a plug-in's,
     the one place it is set; 0 there means none: inf), and 0 for kind none (no
-    supplementary input)."""
+    supplementary input). Where the controller's `limit.mode` is `ceiling` or `forcing` its
+    u may reach the unit's field-voltage floor and ceiling from E_fd0 (docs/controllers.md,
+    "Output limits"): the plant's limit is then the field circuit's span, ceiling − floor
+    (`field_limits`, each unit's (floor, ceiling): spm_sim.simulator.unit_field_limits),
+    which bounds any u those modes give whatever E_fd0 is, and still stops a runaway one."""
     limits = np.zeros(len(kinds))
     for machine, kind in zip(MachineId.all(len(kinds)), kinds, strict=True):
-        section = settings_for_node(document, machine.controller_node).section(kind)
+        settings = settings_for_node(document, machine.controller_node)
+        section = settings.section(kind)
         schema = settings_schema(kind)
         if section is None and schema is not None:  # a plug-in kind the file does not set
             section = schema()
         if section is None:  # kind none: no supplementary input
             continue
-        u_max = section.u_max
-        limits[machine.position] = u_max if u_max > 0 else math.inf
+        u_max = section.u_max if section.u_max > 0 else math.inf
+        if kind in FIELD_LIMITED_KINDS and settings.limit.mode != "symmetric":
+            if field_limits is None:
+                raise ValueError(f"{machine.controller_node}: limit.mode "
+                                 f"{settings.limit.mode} needs the units' field limits")
+            floor, ceiling = field_limits[machine.position]
+            u_max = max(u_max, ceiling - floor)
+        limits[machine.position] = u_max
     return limits
 
 

@@ -97,7 +97,7 @@ from spm_sim.interface import MachineId, wire_indices
 from spm_sim.paths import config_dir
 from spm_sim.scenario import ScenarioError, load_scenario
 from spm_sim.sensors import MeasurementModel, describe
-from spm_sim.simulator import SimulationDiverged, Simulator
+from spm_sim.simulator import SimulationDiverged, Simulator, unit_field_limits
 
 MODES = ("lockstep", "realtime")
 TAKE_PASS_S = 1e-4  # realtime: the shortest wait of a step, to take what is waiting
@@ -167,8 +167,10 @@ class SimulatorNode(Node):
         self.keys = run_key_file(self.declare_parameter(KEY_FILE_PARAMETER, "").value)
         self.params_file = str(self.declare_parameter("parameters_file", "").value)
         kinds = [scenario.controller_kind(j) for j in range(self.m)]
-        self.gate = CommandGate(self.keys, input_limits(read_parameters_file(
-            self.params_file or config_dir() / "controllers.yaml"), kinds))
+        self.gate = CommandGate(self.keys, input_limits(
+            read_parameters_file(self.params_file or config_dir() / "controllers.yaml"), kinds,
+            unit_field_limits(scenario.case, scenario.dynamics, scenario.machine_model,
+                              scenario.load_scale)))
         self.pacing = Pacing(scenario.dt_control / self.realtime_factor)
         self.machines = MachineId.all(self.m)
         self.sensors = MeasurementModel(scenario.measurement, self.sim.dyn.mva)

@@ -232,11 +232,24 @@ def test_a_recent_earlier_step_is_a_late_answer_and_u_beyond_the_limit_is_clampe
 
 
 def test_the_plant_limits_are_the_configured_u_max_of_each_machines_controller(tmp_path):
-    document = read_parameters_file(config_dir() / "controllers.yaml")
+    symmetric = {"limit": {"mode": "symmetric"}}
+    document = {"/**": {"ros__parameters": {"aec": {"u_max": 0.1}, "rnc": {"u_max": 0.1},
+                                            **symmetric}}}
     assert list(input_limits(document, ["aec", "rnc", "none"])) == [0.1, 0.1, 0.0]
-    document = {"/**": {"ros__parameters": {"aec": {"u_max": 0.0}}},
+    document = {"/**": {"ros__parameters": {"aec": {"u_max": 0.0}, **symmetric}},
                 "/machine_02/controller": {"ros__parameters": {"aec": {"u_max": 0.3}}}}
     assert list(input_limits(document, ["aec", "aec"])) == [math.inf, 0.3]
+
+
+def test_with_field_forcing_the_plant_limit_is_the_field_circuits_span():
+    """The shipped limit (forcing) lets u reach the unit's ceiling from E_fd0: the plant must
+    not cut it to u_max (a ROS run would then leave the offline loop)."""
+    document = read_parameters_file(config_dir() / "controllers.yaml")
+    field = [(0.0, 3.08), (-4.53, 5.64), (0.0, 3.08)]
+    limits = input_limits(document, ["aec", "rnc", "none"], field)
+    assert list(limits) == [pytest.approx(3.08), pytest.approx(10.17), 0.0]
+    with pytest.raises(ValueError, match="field limits"):
+        input_limits(document, ["aec"])
 
 
 def test_the_sizes_are_the_message_definitions():

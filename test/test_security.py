@@ -14,11 +14,14 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from aec_node.closed_loop import run_closed_loop
+from aec_node.settings import read_parameters_file
 from spm_runtime.auth import RunKeys, write_key_file
 from spm_runtime.dds import free_domain_id, ros_environment
+from spm_runtime.lockstep import input_limits
 from spm_sim import interface
 from spm_sim.paths import config_dir
 from spm_sim.scenario import load_scenario
+from spm_sim.simulator import unit_field_limits
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -90,7 +93,7 @@ def test_forged_replayed_and_other_runs_commands_are_never_applied_and_are_repor
         ros = np.array([getattr(s, name) for s in snapshots])
         np.testing.assert_allclose(ros, getattr(reference, name), rtol=0, atol=1e-9,
                                    err_msg=name)
-    assert np.abs(np.array([s.u[VICTIM - 1] for s in snapshots])).max() <= 0.1
+    assert not np.any(np.array([s.u[VICTIM - 1] for s in snapshots]) == 1.0)  # forged u = 1
 
 
 def test_two_runs_forced_onto_one_domain_do_not_touch_each_other(tmp_path):
@@ -124,11 +127,16 @@ def test_two_runs_forced_onto_one_domain_do_not_touch_each_other(tmp_path):
 
 
 def test_an_input_beyond_the_plant_limit_is_clamped_and_reported(tmp_path, ros_env, processes):
-    """Even validly tagged (the run's key), u = 0.5 pu on machine 7 reaches the plant as its
-    configured limit 0.1 pu; counted and reported."""
+    """Even validly tagged (the run's key), u = 50 pu on machine 7 reaches the plant as its
+    configured limit (with the shipped field forcing, the span of its field circuit); counted
+    and reported."""
+    sc = load_scenario(SCENARIO)
+    limit = input_limits(read_parameters_file(PARAMS), ["aec"] * N_MACHINES, unit_field_limits(
+        sc.case, sc.dynamics, sc.machine_model, sc.load_scale))[VICTIM - 1]
+    assert 0.1 < limit < 50.0
     key = write_key_file(tmp_path / "run.key", RunKeys.fresh())
     out = tmp_path / "clamped.mcap"
-    insider = start_intruder(ros_env, "insider", str(key), str(VICTIM), "0.5")
+    insider = start_intruder(ros_env, "insider", str(key), str(VICTIM), "50.0")
     sim = processes.start(
         [sys.executable, "-m", "spm_runtime.simulator_node", "--ros-args", "-p",
          f"scenario:={SCENARIO}", "-p", "t_end:=0.2", "-p", f"auth.key_file:={key}",
@@ -137,14 +145,14 @@ def test_an_input_beyond_the_plant_limit_is_clamped_and_reported(tmp_path, ros_e
     assert finish(insider)["commands"] >= 20 * N_MACHINES
     snapshots = read_topic(out, interface.SNAPSHOT)
     u = np.array([s.u for s in snapshots])
-    assert np.all(u[1:, VICTIM - 1] == 0.1)  # from the first step after the handshake on
+    assert np.all(u[1:, VICTIM - 1] == limit)  # from the first step after the handshake on
     assert np.all(np.delete(u, VICTIM - 1, axis=1) == 0.0)
     statuses = read_topic(out, interface.STATUS)
     assert statuses[-1].clamped >= 20
     assert any(list(s.clamped_now) == [VICTIM] for s in statuses)
     clamps = [e for e in read_topic(out, interface.EVENTS) if e.kind == interface.EVENT_CLAMPED]
     assert len(clamps) == 1  # reported when it starts, counted every step
-    assert "u = 0.5 pu clamped to the plant's limit 0.1 pu" in clamps[0].description
+    assert f"u = 50 pu clamped to the plant's limit {limit:g} pu" in clamps[0].description
 
 
 def test_a_controller_ignores_another_runs_samples_and_tags_its_answers(tmp_path, ros_env,
