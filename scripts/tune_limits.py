@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import copy
 import csv
+import functools
 import json
 import logging
 import math
@@ -139,6 +140,13 @@ def least_damped_zeta(parameters: dict | None, kind: str, load_scale: float
     return least(result["modes"]), least(result["sampled"]["modes"])
 
 
+@functools.cache
+def ieee_zeta_sampled(load_scale: float) -> float:
+    """The IEEE exciters' least-damped sampled ζ at this loading: the same for every
+    candidate, so computed once."""
+    return least_damped_zeta(None, "none", load_scale)[1]
+
+
 def candidate_row(name: str, rows: list[dict], reference: list[dict], options: ScreenOptions,
                   split: str, load_scale: float, parameters: dict) -> dict[str, Any]:
     table = by_kind(reference) | {"aec": by_kind(rows).get("aec", {})}
@@ -146,7 +154,7 @@ def candidate_row(name: str, rows: list[dict], reference: list[dict], options: S
     mine = list(table["aec"].values())
     within_tol = all(d >= -options.cct_tol * (1 + 1e-9) for d in c["diff"].values())
     zeta, zeta_sampled = least_damped_zeta(parameters, "aec", load_scale)
-    zeta_ieee = least_damped_zeta(None, "none", load_scale)[1]
+    zeta_ieee = ieee_zeta_sampled(load_scale)
     meets = (within_tol and c["stable_ref_not_here"] == 0
              and c["damped_both"] > 0 and c["sigma_better"] >= SIGMA_SHARE * c["damped_both"]
              and zeta_sampled >= zeta_ieee - 1e-4)
