@@ -62,6 +62,7 @@ from conftest import load_script
 
 from spm_sim.scenario import validate_scenario
 from spm_sim.simulator import Simulator
+from spm_sim.simulator import run as run_offline
 from spm_sim.units import OMEGA_S
 
 log = logging.getLogger(__name__)
@@ -120,18 +121,10 @@ andes_env = load_script("andes_env")
 def product_run(request) -> dict:
     overrides, oracle = CASES[request.param]
     sc = validate_scenario({**SCENARIO, **overrides}, Path("<andes-crosscheck>"))
-    sim = Simulator(sc)
-    snap = sim.snapshot()
-    t, delta, omega, v_min = [sim.t], [snap.delta], [snap.omega], snap.bus_v.min()
-    while not sim.done:
-        sim.advance()
-        snap = sim.snapshot()
-        t.append(sim.t)
-        delta.append(snap.delta)
-        omega.append(snap.omega)
-        v_min = min(v_min, snap.bus_v.min())
-    return {"sim": sim, "scenario": sc, "t": np.array(t), "delta": np.array(delta),
-            "omega_pu": np.array(omega) / OMEGA_S, "v_min": float(v_min), "oracle": oracle}
+    run = run_offline(sc)
+    assert run.diverged is None
+    return {"sim": Simulator(sc), "scenario": sc, "t": run.t, "delta": run.delta,
+            "omega_pu": run.omega / OMEGA_S, "v_min": float(run.bus_v.min()), "oracle": oracle}
 
 
 @pytest.fixture(scope="module")

@@ -36,6 +36,7 @@ from spm_sim.powerflow import run_power_flow
 from spm_sim.psse_dyr import read_dyr
 from spm_sim.scenario import ScenarioError, load_scenario
 from spm_sim.simulator import Simulator
+from spm_sim.simulator import run as run_offline
 from spm_sim.trajectory import RunMetadata
 from spm_sim.units import OMEGA_S
 
@@ -172,15 +173,9 @@ def test_kundur_gencls_runs_offline_and_equals_andes(andes_cases, tmp_path):
     with pytest.warns(UnsupportedRecordWarning):
         sc = load_scenario(tmp_path / "kundur.yaml")
         sim = Simulator(sc)
-    assert len(sim.dyn) == 4
-    t, omega, delta = [sim.t], [sim.snapshot().omega], [sim.snapshot().delta]
-    while not sim.done:
-        sim.advance()
-        snap = sim.snapshot()
-        t.append(sim.t)
-        omega.append(snap.omega)
-        delta.append(snap.delta)
-    t, omega_pu, delta = np.array(t), np.array(omega) / OMEGA_S, np.array(delta)
+        run = run_offline(sc)
+    assert len(sim.dyn) == 4 and run.diverged is None
+    t, omega_pu, delta = run.t, run.omega / OMEGA_S, run.delta
     spec = andes_env.classical_spec(sim.case, sim.dyn, sc.events, sc.h, sc.t_end,
                                     load_model=sc.load_model, tol=1e-10, max_iter=30,
                                     honest=1, event_eps=1e-7)
