@@ -197,6 +197,7 @@ class Simulator:
                                                         DEFAULT_MAX_ANGLE_DEVIATION))
         self._check_operating_point(x, init.efd)
         self.f = self.model.residual(x, y)[0]
+        self._f_at = (x, y)  # self.f is f at these very arrays and the held input
         self.step_index = 0
         self.t = 0.0
         self._events: list[Event] = list(sc.events)
@@ -240,9 +241,6 @@ class Simulator:
             self._present_outputs = self.model.outputs(self.x, self.y)
             self._present_state = key
         return self._present_outputs
-
-    def _outputs_at(self, x: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
-        return self.model.outputs(x, y)
 
     def bus_voltages(self) -> tuple[np.ndarray, np.ndarray]:
         nb = self.case.n_bus
@@ -301,10 +299,15 @@ class Simulator:
         u = np.zeros(self.m) if u is None else np.asarray(u, dtype=float).reshape(-1)
         if u.shape != (self.m,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be {self.m} finite values, got shape {u.shape}")
+        x, y = self.x, self.y
+        if np.array_equal(u, self._u) and self._f_at[0] is x and self._f_at[1] is y:
+            f = self.f  # the same input at the same state: f is the last step's
+        else:
+            f = None
         self._u = u.copy()
         self.model.u = self._u
-        x, y = self.x, self.y
-        f = self.model.residual(x, y)[0]  # u may have changed: new f at the held input
+        if f is None:  # u (or the state, set from outside) changed: f at the held input
+            f = self.model.residual(x, y)[0]
         k = self.step_index
         dt, h, n_sub = self.scenario.dt_control, self._h, self._sub
         t_a = self.t
@@ -328,6 +331,7 @@ class Simulator:
             self.diverged = exc
             raise
         self.x, self.y, self.f = x, y, f
+        self._f_at = (x, y)
         self.step_index = k + 1
         self.t = (k + 1) * dt
 
@@ -348,7 +352,7 @@ class Simulator:
         x, y, f = self.solver.step(x, y, f, h)
         if self.model.groups:
             changed = False
-            ifd = self._outputs_at(x, y)["ifd"]
+            ifd = self.model.field_current(x, y)
             frozen = self.model.frozen_states
             for grp in self.model.groups:
                 sl = slice(grp.offset, grp.offset + grp.bank.n_states)

@@ -138,6 +138,10 @@ class SPMModel:
                 setattr(st, name, getattr(st, name) * on)
         return st
 
+    def field_current(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """I_fd of every unit at (x, y) (what the exciters' K_C I_FD terms and limits read)."""
+        return self.mach.field_current(self.stator(x, y), x[3 * self.m:4 * self.m])
+
     def efd(self, x: np.ndarray) -> np.ndarray:
         if self.exciter_input == "none" or self.mach.classical:
             return self.efd0.copy()
@@ -284,8 +288,7 @@ class SPMModel:
         if not self.groups:
             self._limits = None
             return
-        st = self.stator(x, y)
-        ifd = self.mach.field_current(st, x[3 * self.m:4 * self.m])
+        ifd = self.field_current(x, y)
         lo = np.full(self.nx, -np.inf)
         hi = np.full(self.nx, np.inf)
         for grp in self.groups:
