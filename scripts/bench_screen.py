@@ -10,10 +10,12 @@ Usage (from the product's venv):
 1. Offline speed: one contingency (default n-1:89-92:1: a fault at bus 89 cleared after
    100 ms by tripping 89-92) to 10 s, h = 10 ms, in the offline closed loop with the IEEE
    exciters (kind none), the AEC and the RNC: simulated seconds per CPU second of the whole
-   run (set-up included). Beside it ANDES 2.0.0's time-domain run of the same contingency on
-   the same case and h (54 GENROU with the product's data, IEEEX1 / EXAC4: see
-   scripts/bench_simulator.py for the model mapping), its TDS CPU only (its import, build,
-   power flow and initialization printed apart).
+   run (set-up included), with the default sparse LU (SuperLU) and, when kvxopt is
+   installed, with KLU (spm_sim.sparse_lu). Beside it ANDES 2.0.0's time-domain run of
+   the same contingency on the same case and h, best of --repeat as well (54 GENROU with
+   the product's data, IEEEX1 / EXAC4: see scripts/bench_simulator.py for the model
+   mapping), its TDS CPU only (its import, build, power flow and initialization printed
+   apart).
 2. The engine: the same N tasks (contingency x controller, the screen's defaults) serially in
    this process, on a LocalCluster of 1 worker and of 2 workers; the cluster's start-up
    apart. Dask's overhead per task = (wall on 1 worker - serial wall) / N, against the mean
@@ -28,6 +30,7 @@ so the figures side by side were measured at the same moment.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.util
 import json
 import logging
@@ -54,6 +57,7 @@ from spm_sim.contingencies import contingency_set  # noqa: E402
 from spm_sim.paths import config_dir  # noqa: E402
 from spm_sim.scenario import load_scenario  # noqa: E402
 from spm_sim.simulator import Simulator  # noqa: E402
+from spm_sim.sparse_lu import klu_available  # noqa: E402
 
 KINDS = ("none", "aec", "rnc")
 CORES_PROJECTED = 64
@@ -66,9 +70,12 @@ def _load_script(name: str) -> Any:
     return module
 
 
-def offline_speed(task_of: dict[str, ScreenTask], repeat: int) -> dict[str, dict[str, float]]:
+def offline_speed(task_of: dict[str, ScreenTask], repeat: int, linear: str
+                  ) -> dict[str, dict[str, float]]:
     out = {}
     for kind, task in task_of.items():
+        base = task.base.with_(solver={**task.base.solver, "linear": linear})
+        task = dataclasses.replace(task, base=base)
         cpus = []
         for _ in range(repeat):
             t0 = time.process_time()
@@ -80,7 +87,13 @@ def offline_speed(task_of: dict[str, ScreenTask], repeat: int) -> dict[str, dict
     return out
 
 
-def andes_speed(task: ScreenTask) -> dict[str, float]:
+def andes_speed(task: ScreenTask, repeat: int) -> dict[str, float]:
+    """ANDES's TDS of the same contingency, best of ``repeat`` runs (as the product's)."""
+    runs = [_andes_once(task) for _ in range(repeat)]
+    return min(runs, key=lambda r: r["tds_cpu_s"])
+
+
+def _andes_once(task: ScreenTask) -> dict[str, float]:
     andes_env = _load_script("andes_env")
     andes_env.prepare_oracle()
     sc = contingency_scenario(task, task.options.t_clear, task.options.t_end).with_(
@@ -163,19 +176,27 @@ def main() -> int:
     c = contingency_set(set_name, base).select([args.contingency]).contingencies[0]
     opt = ScreenOptions()
     figures: dict[str, Any] = {"contingency": c.id}
-    figures["offline"] = offline_speed({k: ScreenTask(base, c, k, params, opt) for k in KINDS},
-                                       args.repeat)
+    task_of = {k: ScreenTask(base, c, k, params, opt) for k in KINDS}
+    backends = ["superlu", *(["klu"] if klu_available() else [])]
+    for linear in backends:  # the default LU first, then the optional KLU (spm_sim.sparse_lu)
+        key = "offline" if linear == "superlu" else f"offline_{linear}"
+        figures[key] = offline_speed(task_of, args.repeat, linear)
     print(f"Offline, {c.id}, {opt.t_end:g} s at h = {base.h * 1e3:g} ms "
-          "(simulated s per CPU s, whole run):")
-    for kind, f in figures["offline"].items():
-        print(f"  {kind:5s} {f['per_cpu_s']:6.2f}  ({f['cpu_s']:.2f} s CPU)")
+          f"(simulated s per CPU s, whole run, best of {args.repeat}):")
+    print("  kind  " + "".join(f"{b:>16s}" for b in backends))
+    for kind in KINDS:
+        cells = [figures["offline" if b == "superlu" else f"offline_{b}"][kind] for b in backends]
+        print(f"  {kind:5s} " + "".join(f"{f['per_cpu_s']:8.2f} ({f['cpu_s']:.2f} s)"
+                                        for f in cells))
     if not args.skip_andes:
-        a = andes_speed(ScreenTask(base, c, "none", params, opt))
+        a = andes_speed(ScreenTask(base, c, "none", params, opt), args.repeat)
         figures["andes"] = a
-        print(f"  ANDES {a['per_cpu_s']:6.2f}  ({a['tds_cpu_s']:.2f} s CPU of its TDS; "
-              f"set-up {a['setup_s']:.2f} s apart; converged {a['converged']})")
-        ratio = figures["offline"]["none"]["per_cpu_s"] / a["per_cpu_s"]
-        print(f"  IEEE exciters / ANDES: x {ratio:.2f}")
+        print(f"  ANDES {a['per_cpu_s']:6.2f}  ({a['tds_cpu_s']:.2f} s CPU of its TDS, best of "
+              f"{args.repeat}; set-up {a['setup_s']:.2f} s apart; converged {a['converged']})")
+        for b in backends:
+            key = "offline" if b == "superlu" else f"offline_{b}"
+            ratio = figures[key]["none"]["per_cpu_s"] / a["per_cpu_s"]
+            print(f"  IEEE exciters ({b}) / ANDES: x {ratio:.2f}")
     if not args.skip_engine:
         ids = [x.id for x in contingency_set("n-1", base).contingencies]
         picked = contingency_set("n-1", base).select(ids[: max(1, args.tasks // 2)])

@@ -29,7 +29,8 @@ from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+from spm_sim.sparse_lu import DEFAULT_BACKEND, SingularMatrixError, SparseLU
 
 log = logging.getLogger(__name__)
 
@@ -59,13 +60,16 @@ class TrapezoidalSolver:
     """Fixed-step implicit trapezoid with a reused sparse LU (see module docstring)."""
 
     def __init__(self, model: DAEModel, tol: float = 1e-9, max_iter: int = 25,
-                 slow_ratio: float = 0.05):
+                 slow_ratio: float = 0.05, linear: str = DEFAULT_BACKEND):
         self.model = model
+        # one factorization object for the run: KLU keeps its ordering across refactors
+        self._linear = SparseLU(linear)
+        self.linear = self._linear.backend
         self.tol = tol
         self.max_iter = max_iter
         self.slow_ratio = slow_ratio
         self.stats = SolverStats()
-        self._lu = None
+        self._lu: SparseLU | None = None  # the factor in use, None: refactor first
         self._lu_h: float | None = None
         self._lu_hold: np.ndarray | None = None
         self._diag_for: np.ndarray | None = None
@@ -131,9 +135,10 @@ class TrapezoidalSolver:
                 hold: np.ndarray | None = None) -> None:
         jac = self._iteration_matrix(self.model.jacobian(x, y), h, hold)
         try:
-            self._lu = spla.splu(jac)
-        except RuntimeError as exc:  # exactly singular
+            self._linear.factor(jac)
+        except SingularMatrixError as exc:
             raise NewtonError(f"singular iteration matrix ({exc})") from exc
+        self._lu = self._linear
         self._lu_h = h
         self.stats.factorizations += 1
 
@@ -191,6 +196,7 @@ class TrapezoidalSolver:
         y = y.copy()
         self.stats.algebraic_solves += 1
         lu = None
+        network = SparseLU(self._linear.backend)
         prev = np.inf
         for _ in range(self.max_iter):
             _, g = model.residual(x, y)
@@ -200,11 +206,11 @@ class TrapezoidalSolver:
             if nrm < self.tol:
                 return y
             if lu is None or nrm > self.slow_ratio * prev:
-                a = sp.csc_matrix(model.jacobian(x, y))[nx:, nx:]
                 try:
-                    lu = spla.splu(a)
-                except RuntimeError as exc:
+                    network.factor(sp.csc_matrix(model.jacobian(x, y))[nx:, nx:])
+                except SingularMatrixError as exc:
                     raise NewtonError(f"singular network matrix ({exc})") from exc
+                lu = network
             y += lu.solve(-g)
             prev = nrm
         raise NewtonError(f"algebraic re-solve did not converge (residual {nrm:.3e})")

@@ -26,7 +26,8 @@ Schema (docs/design.md), every error names the file, the key and what is expecte
                                  aec_node.kinds.plant_scenario)
   events: [ {t, kind, ...} ]     spm_sim.events; 0 < t <= t_end; gen_trip's machine a
                                  1-based index or machine_NN, each unit tripped at most once
-  solver: {tol, max_iter, max_angle_deviation}   optional (spm_sim.simulator)
+  solver: {tol, max_iter, max_angle_deviation, linear}   optional (spm_sim.simulator;
+                                 linear: the sparse LU, superlu | klu | auto, spm_sim.sparse_lu)
   runtime: {...}                 runtime-only keys, passed through untouched
   measurement: {...}             sensors: noise, quantization, latency, drops (spm_sim.sensors);
                                  absent = ideal sensors
@@ -49,6 +50,7 @@ from spm_sim.interface import MachineId
 from spm_sim.loads import ZIP_KEYS
 from spm_sim.paths import config_dir
 from spm_sim.sensors import MeasurementConfigError, parse_measurement_config
+from spm_sim.sparse_lu import BACKENDS as LU_BACKENDS
 from spm_sim.spm_model import EXCITER_INPUTS
 
 MACHINE_MODELS = ("two_axis", "classical")
@@ -57,7 +59,8 @@ TOP_KEYS = {"name", "case", "dynamics", "machine_model", "exciter_input", "load_
             "dt_control", "t_end", "controllers", "events", "solver", "runtime", "description",
             "measurement"}
 REQUIRED_KEYS = ("name", "case", "dynamics", "h", "dt_control", "t_end")
-SOLVER_KEYS = {"tol": (int, float), "max_iter": (int,), "max_angle_deviation": (int, float)}
+SOLVER_KEYS = {"tol": (int, float), "max_iter": (int,), "max_angle_deviation": (int, float),
+               "linear": (str,)}
 
 
 def scenario_dir() -> Path:
@@ -281,6 +284,10 @@ def validate_scenario(doc: object, src: Path) -> Scenario:
     for k, v in solver.items():
         if k not in SOLVER_KEYS:
             raise _err(src, f"solver.{k}", f"unknown key; allowed {sorted(SOLVER_KEYS)}")
+        if k == "linear":
+            if v not in LU_BACKENDS:
+                raise _err(src, "solver.linear", f"expected one of {list(LU_BACKENDS)}")
+            continue
         if isinstance(v, bool) or not isinstance(v, SOLVER_KEYS[k]) or v <= 0:
             raise _err(src, f"solver.{k}", f"expected a positive {SOLVER_KEYS[k][0].__name__}")
     runtime = doc.get("runtime", {}) or {}

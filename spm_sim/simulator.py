@@ -60,6 +60,7 @@ from spm_sim.network import NetworkState
 from spm_sim.paths import software_version
 from spm_sim.powerflow import PowerFlowResult, run_power_flow
 from spm_sim.scenario import Scenario, load_scenario
+from spm_sim.sparse_lu import DEFAULT_BACKEND as DEFAULT_LU
 from spm_sim.spm_model import WITH_EXCITERS, ExciterGroup, SPMModel
 from spm_sim.trajectory import RunMetadata, Trajectory, TrajectoryRecorder
 
@@ -192,7 +193,8 @@ class Simulator:
         self.init = init
         solver_cfg = sc.solver
         self.solver = TrapezoidalSolver(self.model, tol=float(solver_cfg.get("tol", 1e-9)),
-                                        max_iter=int(solver_cfg.get("max_iter", 25)))
+                                        max_iter=int(solver_cfg.get("max_iter", 25)),
+                                        linear=str(solver_cfg.get("linear", DEFAULT_LU)))
         self.max_angle_deviation = float(solver_cfg.get("max_angle_deviation",
                                                         DEFAULT_MAX_ANGLE_DEVIATION))
         self._check_operating_point(x, init.efd)
@@ -213,8 +215,8 @@ class Simulator:
         self.diverged: SimulationDiverged | None = None  # set once; the state stays the last good
         self.initial_mismatch = float(np.max(np.abs(np.concatenate(
             [self.f, self.model.residual(x, y)[1]]))))
-        log.info("initialized %s: %d machines, %d states, max |f|,|g| at t=0: %.2e",
-                 sc.name, m, self.model.nx, self.initial_mismatch)
+        log.info("initialized %s: %d machines, %d states, max |f|,|g| at t=0: %.2e, sparse LU "
+                 "%s", sc.name, m, self.model.nx, self.initial_mismatch, self.solver.linear)
 
     # -- queries ------------------------------------------------------------------------
     @property
