@@ -32,6 +32,9 @@ log = logging.getLogger("andes_pf_oracle")
 
 ANDES_LINE_REGULARIZATION = 1e-8
 PF_TOL = 1e-12
+# a large case's mismatch cannot reach PF_TOL (round-off of sums of tens of thousands of pu:
+# the GB network's stalls near 5e-11): its power flow is solved again to this tolerance
+PF_TOL_LARGE = 1e-9
 
 
 def solve(andes: Any, path: str) -> dict:
@@ -42,12 +45,15 @@ def solve(andes: Any, path: str) -> dict:
     ss.setup()
     ss.Line.r.v[:] -= ANDES_LINE_REGULARIZATION
     ss.Line.x.v[:] -= ANDES_LINE_REGULARIZATION
-    ss.PFlow.config.tol = PF_TOL
     ss.PFlow.config.max_iter = 30
-    ss.PFlow.run()
+    for tol in (PF_TOL, PF_TOL_LARGE):
+        ss.PFlow.config.tol = tol
+        ss.PFlow.run()
+        if ss.PFlow.converged:
+            break
     return {"bus": [int(b) for b in ss.Bus.idx.v], "vm": ss.Bus.v.v.tolist(),
             "va": ss.Bus.a.v.tolist(), "iterations": int(ss.PFlow.niter),
-            "converged": bool(ss.PFlow.converged)}
+            "converged": bool(ss.PFlow.converged), "tol": tol}
 
 
 def _main(argv: list[str]) -> int:

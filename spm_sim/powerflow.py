@@ -75,6 +75,9 @@ def _dsbus_dv(ybus: sp.csr_matrix, v: np.ndarray) -> tuple[sp.csr_matrix, sp.csr
     return sp.csr_matrix(ds_dva), sp.csr_matrix(ds_dvm)
 
 
+ROUNDOFF_ULPS = 64  # the floor of the mismatch in units of round-off of its terms
+
+
 def run_power_flow(case: Case, tol: float = 1e-11, max_iter: int = 20,
                    flat_start: bool = False) -> PowerFlowResult:
     """Newton-Raphson AC power flow of a case (Q limits not enforced)."""
@@ -104,6 +107,14 @@ def run_power_flow(case: Case, tol: float = 1e-11, max_iter: int = 20,
         return np.concatenate([mis[pvpq].real, mis[pq].imag])
 
     f = mismatch(v)
+    # the mismatch cannot fall below the round-off of the sums it is made of, |V_i| sum_k
+    # |Y_ik| |V_k| (tens of thousands of pu on a 2000-bus case): tol is raised to that floor
+    floor = ROUNDOFF_ULPS * np.finfo(float).eps * float(np.max(
+        np.abs(v) * (abs(ybus) @ np.abs(v))))
+    if floor > tol:
+        log.info("power flow %s: tolerance %.1e raised to the round-off floor %.1e pu",
+                 case.name, tol, floor)
+        tol = floor
     it = 0
     while np.max(np.abs(f)) > tol:
         if it >= max_iter:

@@ -42,7 +42,7 @@ from spm_sim.units import OMEGA_S
 
 PF_TOL = 1e-8
 ORACLE_FILES = ("ieee14/ieee14.raw", "kundur/kundur.raw", "npcc/npcc.raw", "wecc/wecc.raw",
-                "matpower/case14.m", "matpower/case300.m")
+                "matpower/case14.m", "matpower/case300.m", "GBnetwork/GBnetwork.m")
 # ours: a 3-winding transformer (star bus), a phase shifter and a transformer with taps in kV
 # and its impedance on its own MVA and kV (CW = 2, CZ = 2), which ANDES's cases lack. No
 # magnetizing admittance: ANDES 2.0 puts it on both ends of its Line (docs/cases.md); WINDV2 =
@@ -77,7 +77,7 @@ def test_power_flow_equals_andes(name, andes_cases, andes_pf):
     dvm = np.max(np.abs(pf.vm[rows] - np.array(ref["vm"])))
     dva = np.max(np.abs(pf.va[rows] - np.array(ref["va"])))
     print(f"{name}: {case.n_bus} buses, max |dV| {dvm:.1e} pu, max |d angle| {dva:.1e} rad "
-          f"(ANDES: {ref['iterations']} iterations)")  # docs/cases.md quotes these (-s)
+          f"(ANDES: {ref['iterations']} iterations to {ref['tol']:.0e})")  # docs/cases.md: -s
     assert dvm < PF_TOL and dva < PF_TOL
 
 
