@@ -308,6 +308,11 @@ class LocalController:
         """Subclass hook: derived equilibrium quantities, initial state."""
 
     # --- one sample ----------------------------------------------------------------------
+    @property
+    def last_step(self) -> int | None:
+        """The newest sample step answered (None before the first)."""
+        return self._last_step
+
     def is_stale(self, step: int) -> bool:
         """Whether sample ``step`` is older than the last one answered: a copy that arrived
         after a newer sample (a re-send overtaken by the next step, or on another path).

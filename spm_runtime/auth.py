@@ -1,4 +1,5 @@
-"""Authenticated commands: run ids, per-machine keys, command tags and key files (no ROS import).
+"""Authenticated commands and measurements: run ids, per-machine keys, tags and key files (no ROS
+import).
 
 Every run has a fresh random run id and a secret. Machine j's key for the run is
 HMAC-SHA256(secret, run_id || j), so a key that leaks (a log, a core dump of one controller)
@@ -6,7 +7,10 @@ gives away no other machine's key and nothing of another run. A command carries 
 and a tag, HMAC-SHA256(key_j, machine || step || u || status || run_id), over a fixed byte
 form of those fields (big-endian integers, u as its IEEE 754 double). The simulator recomputes
 the tag from the fields it reads and compares in constant time (``hmac.compare_digest``); the
-step number is the replay counter (a command is valid for one step of one run only).
+step number is the replay counter (a command is valid for one step of one run only). The
+simulator tags each measurement with the same machine key, HMAC-SHA256(key_j, machine || bus ||
+step || stamp || quantities || run_id), and a controller answers only a sample whose tag it
+verifies.
 
 The secret reaches the simulator through the run's key file, readable by its owner only (mode
 0600); each controller gets a machine key file with its own machine's key and the run id only,
@@ -49,8 +53,17 @@ SECRET_BYTES = 32
 NO_RUN_ID = bytes(RUN_ID_BYTES)  # a message that carries none (all zeros: never a run's id)
 NO_TAG = bytes(TAG_BYTES)
 KEY_FILE_PARAMETER = "auth.key_file"
+# A command (at the simulator) or a sample (at a controller) for a step more than this many
+# steps before the newest is a replay, not a late copy: the lockstep's own re-sends arrive within
+# a step or two of the original (deadline 2 s), and a genuine duplicate is recognised by its
+# tag anyway (docs/security.md).
+REPLAY_WINDOW_STEPS = 16
 _FORMAT = 1
 _COMMAND = struct.Struct(">HQdB")  # machine_index, step, u, status: the tagged fields
+# a measurement's tagged fields: machine_index, bus, step, stamp sec and nanosec, the seven
+# quantities (spm_sim.measurement.LocalMeasurement.QUANTITIES). 94 bytes with the run id
+# against a command's 35: one key tags both, and no command's bytes are a sample's.
+_MEASUREMENT = struct.Struct(">HIQiI7d")
 
 
 class KeyFileError(ValueError):
@@ -120,6 +133,14 @@ def command_bytes(machine: int, step: int, u: float, status: int, run_id: bytes)
     return _COMMAND.pack(int(machine), int(step), float(u), int(status)) + bytes(run_id)
 
 
+def measurement_bytes(machine: int, bus: int, step: int, sec: int, nanosec: int,
+                      quantities: tuple[float, ...] | list[float], run_id: bytes) -> bytes:
+    """The tagged byte form of a measurement's fields (quantities in
+    LocalMeasurement.QUANTITIES order)."""
+    return _MEASUREMENT.pack(int(machine), int(bus), int(step), int(sec), int(nanosec),
+                             *quantities) + bytes(run_id)
+
+
 class Sha256Mac:
     """HMAC-SHA256 of one key (RFC 2104) with the key's inner and outer SHA-256 states made
     once: a tag continues copies of them. The same function as ``hmac.digest(key, message,
@@ -166,6 +187,18 @@ class CommandSigner:
     def valid(self, machine: int, step: int, u: float, status: int, tag: bytes) -> bool:
         """Whether tag is this run's tag of these fields (constant-time comparison)."""
         return hmac.compare_digest(self.tag(machine, step, u, status), bytes(tag))
+
+    def sample_tag(self, machine: int, bus: int, step: int, sec: int, nanosec: int,
+                   quantities: tuple[float, ...] | list[float]) -> bytes:
+        """HMAC-SHA256(key, the measurement's tagged bytes): the simulator tags each sample."""
+        return self._mac.digest(measurement_bytes(machine, bus, step, sec, nanosec, quantities,
+                                                  self.run_id))
+
+    def sample_valid(self, machine: int, bus: int, step: int, sec: int, nanosec: int,
+                     quantities: tuple[float, ...] | list[float], tag: bytes) -> bool:
+        """Whether tag is this run's tag of the sample's fields (a controller's first check)."""
+        return hmac.compare_digest(self.sample_tag(machine, bus, step, sec, nanosec,
+                                                   quantities), bytes(tag))
 
 
 # ----------------------------------------------------------------------------- key files

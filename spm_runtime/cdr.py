@@ -251,8 +251,12 @@ def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str
     def array_writer(path: str, type_name: str, count: int) -> Callable:
         dtype = np.dtype("<" + _PRIMITIVE_DTYPES[type_name])
 
+        empty = () if count < 0 else np.zeros(count, dtype=dtype)  # a fixed array: zeros
+
         def write(buf: bytearray, values: dict[str, Any]) -> None:
-            data = np.asarray(values.get(path, ()), dtype=dtype)
+            value = values.get(path, empty)
+            data = np.frombuffer(value, dtype=dtype) if isinstance(value, (bytes, bytearray)) \
+                else np.asarray(value, dtype=dtype)  # bytes: a uint8 array (a run id)
             if count < 0:
                 _pad_to(buf, 4)
                 buf += len(data).to_bytes(4, "little")
@@ -294,6 +298,68 @@ def compile_encoder(type_name: str, texts: dict[str, str]) -> Callable[[dict[str
         return bytes(buf)
 
     return encode
+
+
+def compile_bytes_field_reader(type_name: str, texts: dict[str, str], name: str
+                               ) -> Callable[[bytes], bytes] | None:
+    """A reader of one top-level fixed-size byte array (``uint8[16] run_id``) from CDR bytes,
+    without decoding the rest: its offset is found by walking the fields before it (the
+    strings' and sequences' lengths read from the bytes). None when the type has no such
+    field (a recording's older layout, /clock). For a reader that looks at every message of
+    a run (the recorder's run filter) without paying a whole decode of a 6 kB snapshot."""
+    type_name = normalize_type_name(type_name)
+    steps: list[tuple[str, int, int]] = []  # (what, alignment, size) of the fields before
+
+    def walk(typ: str, top: bool) -> tuple[int, int] | None:
+        for f in parse_fields(texts[typ], split_type_name(typ)[0]):
+            nested = f.type not in _PRIMITIVE_DTYPES and f.type != "string"
+            if top and f.name == name:
+                if nested or f.array is None or f.array < 0 or _PRIMITIVE_SIZES[f.type] != 1:
+                    raise SchemaError(f"{type_name}.{name} is not a fixed-size byte array")
+                return (1, f.array)
+            if nested and f.array is None:
+                walk(f.type, False)
+            elif nested:
+                raise SchemaError(f"{type_name}: arrays of {f.type} before {name}")
+            elif f.type == "string":
+                steps.append(("string" if f.array is None else "strings", 4, 1))
+            elif f.array is None:
+                size = _PRIMITIVE_SIZES[f.type]
+                steps.append(("scalar", size, size))
+            elif f.array < 0:
+                steps.append(("sequence", _PRIMITIVE_SIZES[f.type], _PRIMITIVE_SIZES[f.type]))
+            else:
+                size = _PRIMITIVE_SIZES[f.type]
+                steps.append(("scalar", size, size * f.array))
+        return None
+
+    target = walk(type_name, True)
+    if target is None:
+        return None
+    length = target[1]
+    if any(what == "strings" for what, _, _ in steps):
+        raise SchemaError(f"{type_name}: string arrays before {name}")
+    uint32 = struct.Struct("<I").unpack_from
+
+    def read(data: bytes) -> bytes:
+        if data[1] != 1:
+            raise ValueError("not little-endian CDR")
+        pos = _HEADER
+        for what, align, size in steps:
+            pos += -(pos - _HEADER) % align
+            if what == "scalar":
+                pos += size
+                continue
+            (count,) = uint32(data, pos)
+            pos += 4
+            if what == "sequence" and count:
+                pos += -(pos - _HEADER) % align
+            pos += count * size
+        if pos + length > len(data):
+            raise ValueError(f"{type_name}: {len(data)} bytes, too short for {name}")
+        return bytes(data[pos:pos + length])
+
+    return read
 
 
 # ----------------------------------------------------------------------------- fixed layout

@@ -27,19 +27,21 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
-from spm_msgs.msg import ControllerStatus, ExcitationCommand, MachineMeasurement
+from spm_msgs.msg import ControllerStatus, ExcitationCommand, MachineMeasurement, ScenarioEvent
 
 from aec_node.base import LocalController, LocalMachineParams
 from aec_node.controllers import local_machine_params, make_controller
 from aec_node.settings import flatten_settings, section_defaults, settings_from_dict
 from spm_runtime.auth import KEY_FILE_PARAMETER, read_key_file
 from spm_runtime.qos import (
+    EVENTS_QOS,
     STATUS_QOS,
     controller_measurement_profile,
     lockstep_profiles,
     profile,
 )
 from spm_runtime.routes import Route
+from spm_runtime.sample_gate import ReceivedSample, SampleGate
 from spm_runtime.spin import (
     SLICE_S,
     CallbackLoop,
@@ -49,6 +51,7 @@ from spm_runtime.spin import (
 )
 from spm_runtime.throttle import Throttle
 from spm_runtime.wire import (
+    RUN_ID,
     WIRES,
     CommandEncoder,
     MeasurementDecoder,
@@ -56,6 +59,7 @@ from spm_runtime.wire import (
     command_message,
     local_measurement,
     message_encoder,
+    report_message,
     stamp_fields,
 )
 from spm_sim import interface
@@ -91,9 +95,11 @@ class ControllerNode(Node):
             self._parameter_event_publisher = None
         self.machine = self._declare_machine()
         # the run's keys (spm_runtime.auth): commands are tagged with this machine's key, and
-        # samples of another run (another run id) are ignored
+        # only samples with this run's id and a valid tag of that key are answered
         self.keys = read_key_file(self.declare_parameter(KEY_FILE_PARAMETER, "").value)
         self.signer = self.keys.signer(self.machine)
+        self.sample_gate = SampleGate(self.signer, self.machine)
+        self.events_pub = None  # made at the first report: no endpoint for a run without any
         settings = self._declare_settings()
         dt = self.declare_parameter("dt_control", 0.01).value
         self.status_every = max(1, int(self.declare_parameter("status_every", 10).value))
@@ -110,14 +116,15 @@ class ControllerNode(Node):
         self.controller: LocalController = make_controller(settings.kind, params, settings, dt)
         self.kind = settings.kind
         self.wrong_index = 0
-        self.other_run = 0  # samples ignored as another run's
         self.stale = 0  # samples ignored as older than the last one answered
+        self.last_t = 0.0  # the last genuine sample's time (the reports' stamp)
         # per-sample warnings, at most one line per 5 s each (spm_runtime.throttle)
         logger = self.get_logger()
-        self.said_malformed, self.said_other_run, self.said_stale, self.said_wrong_index = (
+        self.said_malformed, self.said_refused, self.said_stale, self.said_wrong_index = (
             Throttle(logger, SAID_EVERY_S) for _ in range(4))
         self.estimator_state = 0  # ControllerStatus.ESTIMATOR_*
         self.last_status_step: int | None = None
+        self.bus = 0  # the machine's bus, from its first genuine sample (the reports' bus)
         machine = self.machine
         self.wire = wire
         raw = wire == "bytes"
@@ -186,18 +193,41 @@ class ControllerNode(Node):
 
     # --- one sample ----------------------------------------------------------------------
     def on_bytes(self, data: bytes) -> None:
-        """A measurement as CDR bytes (raw subscription): answered with CDR bytes."""
+        """A measurement as CDR bytes (raw subscription): answered with CDR bytes when it is
+        genuine."""
         try:
             sample = self.decoder.decode(data)
         except (ValueError, KeyError, struct.error) as exc:
             self.said_malformed.warning(f"ignored a malformed measurement ({exc})")
             return
-        self.on_sample(sample)
+        if self._genuine(sample):
+            self.on_sample((sample.measurement, sample.run_id))
+
+    def _genuine(self, sample: ReceivedSample, what: str = "measurement") -> bool:
+        """The first check of a sample from the wire: this run's, validly tagged, no replay
+        (spm_runtime.sample_gate); a refused one is counted, reported and not answered."""
+        last_step = self.controller.last_step if what == "measurement" else None
+        why = self.sample_gate.refusal(sample, last_step, what)
+        if why is None:
+            return True
+        self.said_refused.warning(f"{why} ({self.sample_gate.intrusions} refused so far)")
+        self._publish_reports()
+        return False
+
+    def _publish_reports(self) -> None:
+        for text in self.sample_gate.take_reports():
+            if self.events_pub is None:
+                self.events_pub = self.create_publisher(ScenarioEvent, interface.EVENTS,
+                                                        EVENTS_QOS)
+            self.events_pub.publish(report_message(
+                interface.EVENT_MEASUREMENT_INTRUSION, self.bus, text, self.last_t,
+                self.keys.run_id))
 
     def on_sample(self, sample: tuple[LocalMeasurement, bytes]) -> None:
-        """A measurement and the run id it carries, decoded or handed over by the simulator
-        node of this process (a direct route): the command goes back the same way, as the
-        simulator's gate reads it (OwnCommand) or as CDR bytes."""
+        """A genuine measurement and the run id it carries, decoded and checked, or handed
+        over by the simulator node of this process (a direct route: no wire to forge it on):
+        the command goes back the same way, as the simulator's gate reads it (OwnCommand) or
+        as CDR bytes."""
         m, run_id = sample
         if not self._is_mine(m, run_id):
             return
@@ -214,8 +244,11 @@ class ControllerNode(Node):
 
     def on_measurement(self, msg: MachineMeasurement) -> None:
         """A measurement as a message object (wire "messages")."""
-        m, run_id = local_measurement(msg)
-        if not self._is_mine(m, run_id):
+        sample = local_measurement(msg)
+        if not self._genuine(sample):
+            return
+        m = sample.measurement
+        if not self._is_mine(m, sample.run_id):
             return
         u, status = self.controller.update(m)
         self.command_route.publish(command_message(
@@ -224,12 +257,15 @@ class ControllerNode(Node):
         self._maybe_status(m)
 
     def on_operating_point(self, data: bytes) -> None:
+        """The run's operating point, taken only when genuine (it is the equilibrium of a
+        controller that joins late: a forged one would set its whole law off)."""
         try:
-            m, run_id = self.decoder.decode(data)
+            sample = self.decoder.decode(data)
         except (ValueError, KeyError, struct.error):
             return
-        if run_id == self.keys.run_id and m.machine_index == self.machine:
-            self.operating_point = m
+        if self._genuine(sample, "operating point") and \
+                sample.measurement.machine_index == self.machine:
+            self.operating_point = sample.measurement
 
     def _join(self, m: LocalMeasurement) -> bool:
         """Whether to answer m. With equilibrium.source first_sample (one sample), the
@@ -266,13 +302,10 @@ class ControllerNode(Node):
         self.stop_waiting_on = None
 
     def _is_mine(self, m: LocalMeasurement, run_id: bytes) -> bool:
-        if run_id != self.keys.run_id:
-            self.other_run += 1
-            self.said_other_run.warning(
-                f"ignored a measurement of another run (run id {run_id.hex()[:8]}.., "
-                f"{self.other_run} so far)")
-            return False
+        if run_id != self.keys.run_id:  # a direct route is this run's; decoded ones checked
+            raise AssertionError("a sample of another run passed the sample gate")
         if m.machine_index == self.machine:
+            self.last_t, self.bus = m.t, m.bus
             if self.controller.is_stale(m.step):  # answered as new, it would move the state
                 self.stale += 1
                 self.said_stale.info(
@@ -300,8 +333,10 @@ class ControllerNode(Node):
         diag = self.controller.diagnostics()
         est = diag.get("estimator", {})
         self.status_route.publish(message_encoder(CONTROLLER_STATUS_TYPE)({
-            **stamp_fields(m.t), "machine_index": self.machine, "controller_kind": self.kind,
-            "last_step": m.step, "rejected_inputs": self.controller.rejected_inputs,
+            **stamp_fields(m.t), RUN_ID: self.keys.run_id, "machine_index": self.machine,
+            "controller_kind": self.kind, "last_step": m.step,
+            "rejected_inputs": self.controller.rejected_inputs,
+            "intrusions": self.sample_gate.intrusions,
             "estimates": diag.get("estimates", ()),
             "e_q_tilde": float(diag.get("e_q_tilde", math.nan)),
             "lyapunov_w": float(diag.get("lyapunov_w", math.nan)),

@@ -15,16 +15,11 @@ import numpy as np
 
 from aec_node.kinds import settings_schema
 from aec_node.settings import settings_for_node
-from spm_runtime.auth import CommandSigner, RunKeys
+from spm_runtime.auth import REPLAY_WINDOW_STEPS, CommandSigner, RunKeys
 from spm_runtime.mcap_format import McapRunWriter, RunChannel
 from spm_sim import interface
 from spm_sim.interface import MachineId
 from spm_sim.sensors import undelivered_input
-
-# A command for an earlier step than this many steps back is a replay, not a late answer: the
-# lockstep's own re-sends arrive within a step or two of the original (deadline 2 s), and a
-# genuine duplicate is recognised by its tag anyway (docs/security.md).
-REPLAY_WINDOW_STEPS = 16
 
 # The recording's batch (RunRecording): a lockstep step records about 115 messages (54
 # measurements, 54 commands, the snapshot, /grid/status, /clock, the statuses that came).
@@ -44,6 +39,7 @@ class Admission:
     verdict: Verdict
     u: float = math.nan  # APPLY / LATE: the input to take, clamped to the plant's limit
     reason: str = ""  # REFUSED / INTRUSION: why
+    step: int = -1  # APPLY / LATE: the step the command answers
 
 
 class CommandGate:
@@ -127,8 +123,8 @@ class CommandGate:
         self._remember(j, step, command)
         if step == current:
             self._taken[j] = command
-            return Admission(Verdict.APPLY, self._clamp(j, u, step))
-        return Admission(Verdict.LATE, self._clamp(j, u, step))
+            return Admission(Verdict.APPLY, self._clamp(j, u, step), step=step)
+        return Admission(Verdict.LATE, self._clamp(j, u, step), step=step)
 
     def _admitted(self, j: int, step: int) -> tuple[float, int] | None:
         slot = step % len(self._step_of)
@@ -202,7 +198,13 @@ def input_limits(document: dict, kinds: list[str],
 
 @dataclass
 class CommandBoard:
-    """The commands of the current step, and the bookkeeping of missed ones."""
+    """The commands of the current step, and the bookkeeping of missed ones.
+
+    Each machine's input comes with the step of the command it was taken from (``u_step``,
+    -1 for none yet): in realtime a late answer is held only when it answers a newer step
+    than the input it would replace, so a random delay that reorders two late answers (or a
+    late answer that arrives after a newer one was applied) never puts an older step's
+    command back (test/test_links.py)."""
 
     m: int
     missing_policy: str
@@ -212,6 +214,8 @@ class CommandBoard:
     answered: np.ndarray = field(init=False)
     late: np.ndarray = field(init=False)  # realtime: a command for an earlier step came in
     consecutive_misses: np.ndarray = field(init=False)
+    u_step: np.ndarray = field(init=False)  # the step u_applied answers, per machine
+    u_new_step: np.ndarray = field(init=False)  # the step u_new answers
     missed_total: int = 0
     rejected_now: list[int] = field(default_factory=list)
 
@@ -221,11 +225,14 @@ class CommandBoard:
         self.answered = np.zeros(self.m, dtype=bool)
         self.late = np.zeros(self.m, dtype=bool)
         self.consecutive_misses = np.zeros(self.m, dtype=int)
+        self.u_step = np.full(self.m, -1, dtype=np.int64)
+        self.u_new_step = np.full(self.m, -1, dtype=np.int64)
 
     def open_step(self) -> None:
         self.answered[:] = False
         self.late[:] = False
         self.rejected_now = []
+        self.u_new_step[:] = self.u_step
 
     def skip(self, machines: np.ndarray) -> None:
         """No sample went to these machines (dropped by the sensors): nothing to wait for,
@@ -234,21 +241,30 @@ class CommandBoard:
             self.u_new[j] = undelivered_input(float(self.u_applied[j]), self.missing_policy)
             self.answered[j] = True
 
-    def accept(self, j: int, u: float) -> None:
+    def accept(self, j: int, u: float, step: int) -> None:
+        """The answer to the current step."""
         self.u_new[j] = u
+        self.u_new_step[j] = step
         self.answered[j] = True
 
-    def accept_late(self, j: int, u: float) -> None:
-        """Realtime: the answer to an earlier step, held if nothing newer comes."""
-        if not self.answered[j]:
-            self.u_new[j] = u
-            self.late[j] = True
+    def accept_late(self, j: int, u: float, step: int) -> bool:
+        """Realtime: the answer to an earlier step, held if nothing newer comes; never over
+        the answer to a newer step (this step's, a later late one's, or the input held from
+        a step before). Whether it was taken."""
+        if self.answered[j] or step <= self.u_new_step[j]:
+            return False
+        self.u_new[j] = u
+        self.u_new_step[j] = step
+        self.late[j] = True
+        return True
 
     def close_step(self) -> tuple[list[int], list[int], list[int]]:
         """Apply the step's commands; returns (missed, newly lost, rejoined) 0-based indices."""
         missed = np.flatnonzero(~self.answered)
         rejoined = np.flatnonzero(self.answered & (self.consecutive_misses >= self.lost_after))
-        self.u_applied[self.answered | self.late] = self.u_new[self.answered | self.late]
+        took = self.answered | self.late
+        self.u_applied[took] = self.u_new[took]
+        self.u_step[took] = self.u_new_step[took]
         if self.missing_policy == "zero":
             self.u_applied[missed] = 0.0
         self.consecutive_misses[self.answered] = 0

@@ -77,6 +77,7 @@ from spm_runtime.spin import LOOPS, install_sigterm_as_shutdown, make_loop
 from spm_runtime.status_listener import StatusListener
 from spm_runtime.throttle import Throttle
 from spm_runtime.wire import (
+    RUN_ID,
     WIRES,
     CommandDecoder,
     MeasurementEncoder,
@@ -87,6 +88,7 @@ from spm_runtime.wire import (
     fill_measurements,
     measurement_messages,
     message_encoder,
+    report_message,
     sim_time,
     snapshot_bytes,
     stamp_fields,
@@ -174,8 +176,10 @@ class SimulatorNode(Node):
         self.pacing = Pacing(scenario.dt_control / self.realtime_factor)
         self.machines = MachineId.all(self.m)
         self.sensors = MeasurementModel(scenario.measurement, self.sim.dyn.mva)
+        # each sample tagged with its machine's key (a controller answers only those)
+        self.encoder = MeasurementEncoder(self.sim.machine_buses, self.keys)
+        self.signers = self.encoder.signers
         self.measurement_msgs = measurement_messages(self.sim.machine_buses, self.keys.run_id)
-        self.encoder = MeasurementEncoder(self.sim.machine_buses, self.keys.run_id)
         self.command_decoders = [CommandDecoder() for _ in self.machines]
         # this step's samples, to re-send: CDR images made when needed, or message objects
         self.sent: OutgoingSample | list[MachineMeasurement] = []
@@ -249,7 +253,8 @@ class SimulatorNode(Node):
             self.create_subscription(Bool, interface.RECORDER_READY, self.on_recorder_ready,
                                      STATUS_QOS)
         self.loop.add_node(self)  # the subscriptions so far; not the status listener's
-        self.status_listener = StatusListener(self, self.machines) if self.recording else None
+        self.status_listener = StatusListener(self, self.machines, self.keys.run_id) \
+            if self.recording else None
 
     def on_recorder_ready(self, msg: Bool) -> None:
         self.recorder_ready = bool(msg.data)
@@ -311,9 +316,9 @@ class SimulatorNode(Node):
     def apply(self, machine: MachineId, admission: Admission) -> None:
         """What the gate's verdict on a command means for this step's input."""
         if admission.verdict is Verdict.APPLY:
-            self.board.accept(machine.position, admission.u)
+            self.board.accept(machine.position, admission.u, admission.step)
         elif admission.verdict is Verdict.LATE and self.mode == "realtime":
-            self.board.accept_late(machine.position, admission.u)
+            self.board.accept_late(machine.position, admission.u, admission.step)
         elif admission.verdict in (Verdict.REFUSED, Verdict.INTRUSION):
             self.refuse(machine, admission.reason)
 
@@ -332,7 +337,7 @@ class SimulatorNode(Node):
         if self.wire == "bytes":
             self.sent = OutgoingSample(self.encoder, meas)
         else:
-            fill_measurements(self.measurement_msgs, meas)
+            fill_measurements(self.measurement_msgs, meas, self.signers)
             self.sent = list(self.measurement_msgs)
         delivered = np.flatnonzero(sample.delivered)
         sent_ns = time.time_ns()
@@ -413,7 +418,8 @@ class SimulatorNode(Node):
         read = self.wait_for_recorder or self.snapshot_look.subscribers() > 0
         if self.recording is None and not read:
             return
-        data = snapshot_bytes(self.sim.snapshot(), self.board.u_applied, self.sim.machine_buses)
+        data = snapshot_bytes(self.sim.snapshot(), self.board.u_applied, self.sim.machine_buses,
+                              self.keys.run_id)
         if self.recording is not None:
             self.recording.write(interface.SNAPSHOT, data)
         if read:  # recorded and unread: 6 kB through the middleware for nobody
@@ -422,9 +428,8 @@ class SimulatorNode(Node):
     def publish_reports(self) -> None:
         """Refused commands and clamped inputs since the last call, as /grid/events."""
         for kind, j, text in self.gate.take_reports():
-            msg = ScenarioEvent(kind=kind, bus=int(self.sim.machine_buses[j]), value=math.nan,
-                                description=text)
-            msg.header.stamp = sim_time(self.sim.t)
+            msg = report_message(kind, self.sim.machine_buses[j], text, self.sim.t,
+                                 self.keys.run_id)
             self.publish_recorded(self.events_pub, interface.EVENTS, msg)
 
     def open_step(self) -> None:
@@ -433,7 +438,7 @@ class SimulatorNode(Node):
 
     def publish_new_events(self) -> None:
         for t, ev in self.sim.applied_events[self.events_published:]:
-            msg = event_message(event_record(t, ev, self.sim.machine_buses))
+            msg = event_message(event_record(t, ev, self.sim.machine_buses), self.keys.run_id)
             self.publish_recorded(self.events_pub, interface.EVENTS, msg)
             self.get_logger().info(f"event: {msg.description}")
         self.events_published = len(self.sim.applied_events)
@@ -442,7 +447,8 @@ class SimulatorNode(Node):
                        ready: int | None = None) -> None:
         elapsed = time.monotonic() - self.wall_start
         status = message_encoder(interface.STATUS_TYPE)({
-            **stamp_fields(self.sim.t), "state": state, "step": self.sim.step_index,
+            **stamp_fields(self.sim.t), RUN_ID: self.keys.run_id, "state": state,
+            "step": self.sim.step_index,
             "machines_total": self.m,
             "machines_ready": int(self.board.answered.sum()) if ready is None else ready,
             "missed_deadlines": self.board.missed_total,

@@ -8,7 +8,9 @@ message object per sample). The bytes are the same spm_msgs types on the wire.
 
 from __future__ import annotations
 
+import math
 import operator
+import struct
 from collections.abc import Callable
 from dataclasses import fields
 from functools import cache
@@ -18,14 +20,16 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from spm_msgs.msg import ExcitationCommand, MachineMeasurement, ScenarioEvent
 
-from spm_runtime.auth import NO_RUN_ID, CommandSigner
+from spm_runtime.auth import NO_RUN_ID, CommandSigner, RunKeys
 from spm_runtime.cdr import (
     FixedLayout,
     ScalarReader,
     SchemaError,
+    compile_bytes_field_reader,
     compile_encoder,
     message_definitions,
 )
+from spm_runtime.sample_gate import ReceivedSample
 from spm_sim.interface import (
     COMMAND_TYPE,
     MEASUREMENT_TYPE,
@@ -70,24 +74,28 @@ def measurement_messages(buses, run_id: bytes = NO_RUN_ID) -> list[MachineMeasur
     return msgs
 
 
-def fill_measurements(msgs: list[MachineMeasurement], meas: MeasurementSet) -> None:
-    """Write sample meas into the messages (rclpy serializes at publish: reuse is safe)."""
+def fill_measurements(msgs: list[MachineMeasurement], meas: MeasurementSet,
+                      signers: list[CommandSigner]) -> None:
+    """Write sample meas into the messages, each tagged with its machine's key (rclpy
+    serializes at publish: reuse is safe)."""
     stamp = sim_time(meas.t)
-    columns = [(name, getattr(meas, name).tolist()) for name in LocalMeasurement.QUANTITIES]
-    for j, msg in enumerate(msgs):
+    rows = quantity_rows(meas)
+    for msg, row, signer in zip(msgs, rows, signers, strict=True):
         msg.header.stamp = stamp
         msg.step = meas.step
-        for name, values in columns:
-            setattr(msg, name, values[j])
+        for name, value in zip(LocalMeasurement.QUANTITIES, row, strict=True):
+            setattr(msg, name, value)
+        msg.auth_tag = list(signer.sample_tag(msg.machine_index, msg.bus, meas.step,
+                                              stamp.sec, stamp.nanosec, row))
 
 
-def local_measurement(msg: MachineMeasurement) -> tuple[LocalMeasurement, bytes]:
-    """The sample and the run id it carries."""
-    return LocalMeasurement(
-        machine_index=msg.machine_index, bus=msg.bus, step=msg.step,
-        t=seconds(msg.header.stamp),
-        **{name: getattr(msg, name) for name in LocalMeasurement.QUANTITIES},
-    ), bytes(msg.run_id)
+def local_measurement(msg: MachineMeasurement) -> ReceivedSample:
+    """The sample, the run id and the tag it carries (wire "messages")."""
+    quantities = tuple(getattr(msg, name) for name in LocalMeasurement.QUANTITIES)
+    m = LocalMeasurement(msg.machine_index, msg.bus, msg.step, seconds(msg.header.stamp),
+                         *quantities)
+    return ReceivedSample(m, bytes(msg.run_id), msg.header.stamp.sec, msg.header.stamp.nanosec,
+                          quantities, bytes(msg.auth_tag))
 
 
 def command_message(signer: CommandSigner, machine: MachineId, stamp: Time, step: int,
@@ -115,11 +123,20 @@ def command_fields(msg: ExcitationCommand) -> tuple[int, int, float, int, bytes,
             bytes(msg.auth_tag))
 
 
-def event_message(ev: EventRecord) -> ScenarioEvent:
+def event_message(ev: EventRecord, run_id: bytes) -> ScenarioEvent:
     msg = ScenarioEvent()
     msg.header.stamp = sim_time(ev.t)
+    msg.run_id = list(run_id)
     msg.kind, msg.bus, msg.from_bus, msg.to_bus = ev.kind, ev.bus, ev.from_bus, ev.to_bus
     msg.value, msg.description = ev.value, ev.description
+    return msg
+
+
+def report_message(kind: str, bus: int, text: str, t: float, run_id: bytes) -> ScenarioEvent:
+    """A report on /grid/events (interface.RUNTIME_EVENT_KINDS): an intrusion, a clamp."""
+    msg = ScenarioEvent(kind=kind, bus=int(bus), value=math.nan, description=text,
+                        run_id=list(run_id))
+    msg.header.stamp = sim_time(t)
     return msg
 
 
@@ -127,6 +144,45 @@ def event_message(ev: EventRecord) -> ScenarioEvent:
 @cache
 def definitions(type_name: str) -> dict[str, str]:
     return message_definitions(type_name)
+
+
+@cache
+def run_id_reader(type_name: str) -> Callable[[bytes], bytes] | None:
+    """CDR bytes of a message of this type -> the run id it carries, without decoding the rest;
+    None for a type without one (/clock)."""
+    return compile_bytes_field_reader(type_name, definitions(type_name), RUN_ID)
+
+
+class RunFilter:
+    """Which of a topic's messages belong to a run: those whose run id is the run's (a type
+    without one passes); the others are counted by topic (the recorder, the simulator's
+    status listener and the launcher ignore another run's messages on the same domain)."""
+
+    def __init__(self, run_id: bytes) -> None:
+        self.run_id = bytes(run_id)
+        self.ignored: dict[str, int] = {}
+
+    def admits(self, topic: str, type_name: str, data: bytes) -> bool:
+        reader = run_id_reader(type_name)
+        if reader is None:
+            return True
+        try:
+            if reader(data) == self.run_id:
+                return True
+        except (ValueError, struct.error):
+            pass  # malformed: not this run's either
+        self.ignored[topic] = self.ignored.get(topic, 0) + 1
+        return False
+
+    @property
+    def total(self) -> int:
+        return sum(self.ignored.values())
+
+    def summary(self) -> str:
+        if not self.ignored:
+            return "no message of another run"
+        by_topic = ", ".join(f"{topic} {n}" for topic, n in sorted(self.ignored.items()))
+        return f"ignored {self.total} messages of another run ({by_topic})"
 
 
 def stamp_fields(t: float) -> dict[str, int]:
@@ -143,11 +199,13 @@ def message_encoder(type_name: str) -> Callable[[dict[str, Any]], bytes]:
     return compile_encoder(type_name, definitions(type_name))
 
 
-def snapshot_bytes(snap, u_applied: np.ndarray, machine_buses: np.ndarray) -> bytes:
+def snapshot_bytes(snap, u_applied: np.ndarray, machine_buses: np.ndarray,
+                   run_id: bytes) -> bytes:
     """spm_sim.simulator.Snapshot -> SystemSnapshot as CDR bytes; u = the input held over the
     coming step."""
     return message_encoder(SNAPSHOT_TYPE)({
-        **stamp_fields(snap.t), "step": snap.step, "bus_numbers": snap.bus_numbers,
+        **stamp_fields(snap.t), RUN_ID: run_id, "step": snap.step,
+        "bus_numbers": snap.bus_numbers,
         "machine_buses": machine_buses, "bus_v": snap.bus_v, "bus_theta": snap.bus_theta,
         "delta": snap.delta, "omega": snap.omega, "p_e": snap.p_e, "q_e": snap.q_e,
         "e_q_prime": snap.e_q_prime, "e_d_prime": snap.e_d_prime, "e_fd": snap.e_fd,
@@ -162,13 +220,14 @@ def _check_slots(type_name: str, slots: tuple[str, ...], known: set[str]) -> Non
 
 
 class MeasurementEncoder:
-    """Every machine's MachineMeasurement as CDR bytes, from a MeasurementSet: one fixed
-    layout per machine (its frame id, index, bus and the run id are constants of the
-    image)."""
+    """Every machine's MachineMeasurement as CDR bytes, from a MeasurementSet, each tagged with
+    its machine's key of the run: one fixed layout per machine (its frame id,
+    index, bus and the run id are constants of the image)."""
 
-    def __init__(self, buses, run_id: bytes = NO_RUN_ID) -> None:
-        self.run_id = bytes(run_id)
+    def __init__(self, buses, keys: RunKeys) -> None:
+        self.run_id = bytes(keys.run_id)
         machines = MachineId.all(len(buses))
+        self.signers = [keys.signer(machine) for machine in machines]
         self.heads = [(int(m), int(bus)) for m, bus in zip(machines, buses, strict=True)]
         self.layouts = [
             FixedLayout(MEASUREMENT_TYPE, {FRAME_ID: m.name, "machine_index": index,
@@ -177,20 +236,40 @@ class MeasurementEncoder:
             for m, (index, bus) in zip(machines, self.heads, strict=True)]
         slots = self.layouts[0].slots
         _check_slots(MEASUREMENT_TYPE, slots,
-                     {STAMP_SEC, STAMP_NANOSEC, "step", *LocalMeasurement.QUANTITIES})
+                     {STAMP_SEC, STAMP_NANOSEC, "step", AUTH_TAG, *LocalMeasurement.QUANTITIES})
         # each slot: an index into the machine's row of quantities, or a per-sample value
         self._quantity = [LocalMeasurement.QUANTITIES.index(s)
                           if s in LocalMeasurement.QUANTITIES else None for s in slots]
+        self._tag = slots.index(AUTH_TAG)
         self._slots = slots
 
     def encode(self, meas: MeasurementSet, rows: list[list[float]] | None = None
                ) -> list[bytes]:
         """rows: quantity_rows(meas), when the caller has them already."""
-        common = {**stamp_fields(meas.t), "step": meas.step}
+        sec, nanosec = stamp_parts(meas.t)
+        common = {STAMP_SEC: sec, STAMP_NANOSEC: nanosec, "step": meas.step}
         template = [common.get(s) for s in self._slots]
         where = [(k, q) for k, q in enumerate(self._quantity) if q is not None]
         if rows is None:
             rows = quantity_rows(meas)
+        out = []
+        step, tag_at = meas.step, self._tag
+        for layout, row, signer, (index, bus) in zip(self.layouts, rows, self.signers,
+                                                     self.heads, strict=True):
+            for k, q in where:
+                template[k] = row[q]
+            template[tag_at] = signer.sample_tag(index, bus, step, sec, nanosec, row)
+            out.append(layout.encode(*template))
+        return out
+
+    def encode_untagged(self, meas: MeasurementSet, rows: list[list[float]]) -> list[bytes]:
+        """The same images with an all-zero tag (the benchmark's peer: what a step cost
+        before the samples were tagged, scripts/bench_transport.py)."""
+        sec, nanosec = stamp_parts(meas.t)
+        common = {STAMP_SEC: sec, STAMP_NANOSEC: nanosec, "step": meas.step,
+                  AUTH_TAG: bytes(32)}
+        template = [common.get(s) for s in self._slots]
+        where = [(k, q) for k, q in enumerate(self._quantity) if q is not None]
         out = []
         for layout, row in zip(self.layouts, rows, strict=True):
             for k, q in where:
@@ -236,25 +315,31 @@ class OutgoingSample:
 
 
 class MeasurementDecoder:
-    """CDR bytes of a MachineMeasurement -> (LocalMeasurement, run id) (any sender: the
-    simulator's layout is learnt, anything else is read by the general decoder)."""
+    """CDR bytes of a MachineMeasurement -> ReceivedSample (the sample, its run id, stamp and
+    tag, for the controller's check; any sender: the simulator's layout is learnt, anything
+    else is read by the general decoder)."""
 
     def __init__(self) -> None:
         self.reader = ScalarReader(MEASUREMENT_TYPE, definitions(MEASUREMENT_TYPE))
         slots = self.reader.slots
         _check_slots(MEASUREMENT_TYPE, slots, {STAMP_SEC, STAMP_NANOSEC, "machine_index", "bus",
-                                               "step", RUN_ID, *LocalMeasurement.QUANTITIES})
+                                               "step", RUN_ID, AUTH_TAG,
+                                               *LocalMeasurement.QUANTITIES})
         self._run_id = slots.index(RUN_ID)
+        self._auth_tag = slots.index(AUTH_TAG)
         self._stamp = operator.itemgetter(slots.index(STAMP_SEC), slots.index(STAMP_NANOSEC))
         self._head = operator.itemgetter(*(slots.index(n) for n in ("machine_index", "bus",
                                                                      "step")))
         self._quantities = operator.itemgetter(
             *(slots.index(n) for n in LocalMeasurement.QUANTITIES))
 
-    def decode(self, data: bytes) -> tuple[LocalMeasurement, bytes]:
+    def decode(self, data: bytes) -> ReceivedSample:
         values = self.reader.read(data)
-        return LocalMeasurement(*self._head(values), stamp_seconds(*self._stamp(values)),
-                                *self._quantities(values)), values[self._run_id]
+        sec, nanosec = self._stamp(values)
+        quantities = self._quantities(values)
+        return ReceivedSample(
+            LocalMeasurement(*self._head(values), stamp_seconds(sec, nanosec), *quantities),
+            values[self._run_id], sec, nanosec, quantities, values[self._auth_tag])
 
 
 class CommandEncoder:

@@ -130,12 +130,14 @@ EVENTS = "/grid/events"
 STATUS = "/grid/status"
 RECORDER_READY = "/recorder/ready"  # std_msgs/Bool, latched: every topic of the run matched
 
-# ScenarioEvent kinds the simulator reports on /grid/events besides the scenario's own events
-# (spm_sim.events): refused commands and inputs clamped to the plant's limit. Not scenario
-# events: the analysis keeps them out of the event timeline.
+# ScenarioEvent kinds reported on /grid/events besides the scenario's own events
+# (spm_sim.events): by the simulator, refused commands and inputs clamped to the plant's limit;
+# by a controller, samples it refused as not genuine. Not scenario events: the analysis keeps
+# them out of the event timeline.
 EVENT_INTRUSION = "intrusion"
 EVENT_CLAMPED = "input_clamped"
-RUNTIME_EVENT_KINDS = (EVENT_INTRUSION, EVENT_CLAMPED)
+EVENT_MEASUREMENT_INTRUSION = "measurement_intrusion"
+RUNTIME_EVENT_KINDS = (EVENT_INTRUSION, EVENT_CLAMPED, EVENT_MEASUREMENT_INTRUSION)
 
 MEASUREMENT_TYPE = "spm_msgs/msg/MachineMeasurement"
 COMMAND_TYPE = "spm_msgs/msg/ExcitationCommand"

@@ -46,8 +46,9 @@ def test_measurement_round_trips_through_cdr_with_full_precision():
 
 def test_measurement_serialized_size_is_small_and_fixed():
     size = len(serialize_message(sample()))
-    # header (8 stamp + 4+11 frame_id) + 2 + 4 + 8 + 7 doubles, with CDR alignment
-    assert 90 <= size <= 120
+    # header (8 stamp + 4+11 frame_id) + 2 + 4 + 8 + run id 16 + 7 doubles + tag 32, with CDR
+    # alignment
+    assert 130 <= size <= 170
     m = sample()
     m.v_t = 2.0
     assert len(serialize_message(m)) == size

@@ -82,7 +82,7 @@ def test_a_controller_stops_waiting_for_the_operating_point_once_it_has_joined(r
     assert len(loop._handles) == 2
 
     sim = Simulator(load_scenario("s2_fault_bus1"))
-    encoder = MeasurementEncoder(sim.machine_buses, keys.run_id)
+    encoder = MeasurementEncoder(sim.machine_buses, keys)
     sample = OutgoingSample(encoder, dataclasses.replace(sim.measurements(), step=0))[0]
     node.on_bytes(sample)  # step 0: joined, the equilibrium from this sample
     assert node.joined

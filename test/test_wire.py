@@ -24,7 +24,9 @@ from spm_runtime.wire import (
     MeasurementDecoder,
     MeasurementEncoder,
     OutgoingSample,
+    RunFilter,
     message_encoder,
+    run_id_reader,
     snapshot_bytes,
 )
 from spm_sim.interface import (
@@ -52,7 +54,7 @@ def test_measurement_bytes_decode_with_rclpy_to_the_values_sent(m):
     rng = np.random.default_rng(m)
     meas = measurement_set(rng, m, step=2**40 + 3, t=12.34)
     keys = RunKeys.fresh()
-    sent = MeasurementEncoder(meas.buses, keys.run_id).encode(meas)
+    sent = MeasurementEncoder(meas.buses, keys).encode(meas)
     sec, nanosec = stamp_parts(meas.t)
     for j, data in enumerate(sent):
         msg = deserialize_message(data, MachineMeasurement)
@@ -63,12 +65,20 @@ def test_measurement_bytes_decode_with_rclpy_to_the_values_sent(m):
         assert bytes(msg.run_id) == keys.run_id
         for q in QUANTITIES:
             assert getattr(msg, q) == getattr(meas, q)[j]  # float64 bits unchanged
+        # tagged with the machine's key over the fields as rclpy reads them
+        assert keys.signer(machine).sample_valid(
+            msg.machine_index, msg.bus, msg.step, sec, nanosec,
+            [getattr(msg, q) for q in QUANTITIES], bytes(msg.auth_tag))
+        other = keys.signer(MachineId.from_position((j + 1) % m))  # another machine's key
+        assert m == 1 or not other.sample_valid(
+            msg.machine_index, msg.bus, msg.step, sec, nanosec,
+            [getattr(msg, q) for q in QUANTITIES], bytes(msg.auth_tag))
 
 
 def test_measurement_bytes_decode_with_mcap_ros2_and_match_rclpy_serialization():
     rng = np.random.default_rng(7)
     meas = measurement_set(rng, 3, step=5, t=0.05)
-    data = MeasurementEncoder(meas.buses).encode(meas)[2]
+    data = MeasurementEncoder(meas.buses, RunKeys.fresh()).encode(meas)[2]
     decoded = generate_dynamic(MEASUREMENT_TYPE, ros2msg_schema(MEASUREMENT_TYPE))[
         MEASUREMENT_TYPE](data)
     assert decoded.machine_index == 3 and decoded.v_t == meas.v_t[2]
@@ -80,15 +90,17 @@ def test_the_controller_reads_the_simulators_bytes_and_anybodys_messages():
     rng = np.random.default_rng(3)
     meas = measurement_set(rng, 9, step=17, t=0.17)
     decoder = MeasurementDecoder()
-    run_id = RunKeys.fresh().run_id
-    got, got_run = decoder.decode(MeasurementEncoder(meas.buses, run_id).encode(meas)[8])
-    assert got == meas.local(8) and got_run == run_id
+    keys = RunKeys.fresh()
+    got = decoder.decode(MeasurementEncoder(meas.buses, keys).encode(meas)[8])
+    assert got.measurement == meas.local(8) and got.run_id == keys.run_id
+    assert got.tag == keys.signer(9).sample_tag(9, meas.buses[8], 17, *stamp_parts(0.17),
+                                                got.quantities)
     # a message from another sender (rclpy, empty frame id, padding uninitialised): same values
     msg = MachineMeasurement(machine_index=9, bus=4, step=18, v_t=1.5, delta_rel=-0.25,
                              omega=math.inf, p_e=2.0, q_e=-1.0, e_q_prime=1.125, e_fd=math.nan)
     msg.header.stamp.sec, msg.header.stamp.nanosec = 0, 180_000_000
-    other, other_run = decoder.decode(serialize_message(msg))
-    assert other_run == NO_RUN_ID  # it carries none
+    other, other_run, *_, tag = decoder.decode(serialize_message(msg))
+    assert other_run == NO_RUN_ID and tag == bytes(32)  # it carries none
     assert (other.machine_index, other.bus, other.step, other.t) == (9, 4, 18, 0.18)
     assert other.omega == math.inf and math.isnan(other.e_fd) and other.v_t == 1.5
     assert decoder.reader.learnt == 2  # each sender's layout learnt once
@@ -103,12 +115,13 @@ def test_a_sample_handed_over_directly_is_what_its_bytes_decode_to(t):
     rng = np.random.default_rng(5)
     meas = measurement_set(rng, 54, step=17, t=t)
     meas.omega[3], meas.e_fd[4], meas.p_e[5] = math.nan, math.inf, -0.0
-    run_id = RunKeys.fresh().run_id
-    sample = OutgoingSample(MeasurementEncoder(meas.buses, run_id), meas)
+    keys = RunKeys.fresh()
+    run_id = keys.run_id
+    sample = OutgoingSample(MeasurementEncoder(meas.buses, keys), meas)
     decoder = MeasurementDecoder()
     for j in range(54):
         handed, handed_run = sample.local(j)
-        decoded, decoded_run = decoder.decode(sample[j])
+        decoded, decoded_run, *_ = decoder.decode(sample[j])
         assert handed_run == decoded_run == run_id
         assert struct.pack("<3qd7d", handed.machine_index, handed.bus, handed.step, handed.t,
                            *(getattr(handed, q) for q in QUANTITIES)) == struct.pack(
@@ -204,7 +217,8 @@ def random_values(rng: np.random.Generator, texts: dict[str, str], typ: str,
         if f.type not in INT_RANGES and f.type not in ("float64", "float32"):
             out.update(random_values(rng, texts, f.type, path + "."))
             continue
-        n = None if f.array is None else int(rng.choice([0, 1, 5, 118]))
+        n = None if f.array is None else f.array if f.array > 0 else \
+            int(rng.choice([0, 1, 5, 118]))  # a fixed-size array (run_id) has its size
         if f.type.startswith("float"):
             value = rng.standard_normal(n) * 1e3
         else:
@@ -259,7 +273,35 @@ def test_the_snapshot_sent_each_step_reads_back_as_the_simulators_snapshot():
     sim = Simulator(load_scenario("s2_fault_bus1"))
     snap = sim.snapshot()
     u = np.linspace(-0.1, 0.1, len(sim.machine_buses))
-    msg = deserialize_message(snapshot_bytes(snap, u, sim.machine_buses), SystemSnapshot)
+    run_id = RunKeys.fresh().run_id
+    data = snapshot_bytes(snap, u, sim.machine_buses, run_id)
+    msg = deserialize_message(data, SystemSnapshot)
     assert msg.step == snap.step and msg.active_event == snap.active_event
+    assert bytes(msg.run_id) == run_id == run_id_reader(SNAPSHOT_TYPE)(data)
     assert np.array_equal(msg.bus_v, snap.bus_v) and np.array_equal(msg.e_fd, snap.e_fd)
     assert np.array_equal(msg.machine_buses, sim.machine_buses) and np.array_equal(msg.u, u)
+
+
+@pytest.mark.parametrize("frame_id", ["", "machine_07", "x" * 13])
+def test_the_run_id_is_read_from_any_message_without_decoding_it(frame_id):
+    """The recorder's run filter reads run_id at the offset the fields before it give (the
+    frame id's length, the alignment); the same bytes rclpy puts there, for every type."""
+    from spm_msgs.msg import ControllerStatus, ScenarioEvent, SimulatorStatus
+    run_id = RunKeys.fresh().run_id
+    for msg_type, type_name in ((SystemSnapshot, SNAPSHOT_TYPE), (ScenarioEvent, EVENT_TYPE),
+                                (SimulatorStatus, STATUS_TYPE),
+                                (ControllerStatus, CONTROLLER_STATUS_TYPE),
+                                (MachineMeasurement, MEASUREMENT_TYPE),
+                                (ExcitationCommand, COMMAND_TYPE)):
+        msg = msg_type(run_id=list(run_id))
+        msg.header.frame_id = frame_id
+        data = serialize_message(msg)
+        assert run_id_reader(type_name)(data) == run_id, type_name
+    assert run_id_reader("rosgraph_msgs/msg/Clock") is None
+    runs = RunFilter(run_id)
+    other = serialize_message(SystemSnapshot(run_id=list(RunKeys.fresh().run_id)))
+    assert runs.admits("/grid/snapshot", SNAPSHOT_TYPE, serialize_message(
+        SystemSnapshot(run_id=list(run_id))))
+    assert not runs.admits("/grid/snapshot", SNAPSHOT_TYPE, other)
+    assert not runs.admits("/grid/snapshot", SNAPSHOT_TYPE, other[:10])  # malformed
+    assert runs.ignored == {"/grid/snapshot": 2} and "ignored 2 messages" in runs.summary()

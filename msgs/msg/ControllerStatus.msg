@@ -2,10 +2,12 @@
 # (at its own rate, for logging; never read by other controllers).
 
 std_msgs/Header header     # stamp = simulation time of the last measurement processed
+uint8[16] run_id           # the run it belongs to: readers ignore, and count, another run's
 uint16 machine_index
 string controller_kind
 uint64 last_step
 uint32 rejected_inputs
+uint32 intrusions          # samples refused as not genuine: another run's id, invalid tag, replay
 float64[] estimates        # adaptive estimates (AEC: theta_hat_1..5); empty for other kinds
 float64 e_q_tilde          # E'_q - E'_q0 used in the last update, pu
 float64 lyapunov_w         # controller-local part of W that it can evaluate (diagnostic), or NaN

@@ -16,3 +16,8 @@ float64 p_e              # electrical active power P_e, pu (system base)
 float64 q_e              # electrical reactive power Q_e, pu (system base)
 float64 e_q_prime        # q-axis transient voltage E'_q, pu (plant's value: ideal estimator)
 float64 e_fd             # field voltage E_fd, pu
+
+# Authentication (spm_runtime/auth.py, docs/security.md): HMAC-SHA256 with the machine's key of
+# the run over (machine_index, bus, step, stamp, the seven quantities above, run_id). A
+# controller answers only a sample with a valid tag (the operating point's alike).
+uint8[32] auth_tag

@@ -7,6 +7,7 @@ uint8 STATE_DIVERGED = 3   # numerical divergence or loss of synchronism; see me
 uint8 STATE_ERROR = 4
 
 std_msgs/Header header     # stamp = simulation time
+uint8[16] run_id           # the run it belongs to: readers ignore, and count, another run's
 uint8 state                # STATE_* above
 uint64 step                # last completed lockstep index
 uint16 machines_total

@@ -3,6 +3,7 @@
 # Per-unit on the system base; angles in rad; arrays in case order.
 
 std_msgs/Header header     # stamp = simulation time t_k
+uint8[16] run_id           # the run it belongs to: readers ignore, and count, another run's
 uint64 step                # lockstep sample index k
 
 uint32[] bus_numbers       # case bus numbers, length b
