@@ -29,8 +29,9 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from spm_analysis.mcap_reader import RunFileError, scan
-from spm_runtime.mcap_format import CHUNK_BYTES
+from spm_runtime.mcap_format import CHUNK_BYTES, METADATA_NAME
 from spm_sim import interface
+from spm_sim.trajectory import RunMetadata
 
 LOG = logging.getLogger("spm_aec.bag")
 
@@ -125,6 +126,11 @@ def info(path: Path) -> str:
              f"{len(counts)} topics, metadata {sorted(raw.metadata)}",
              "complete (summary and footer)" if raw.complete
              else f"INCOMPLETE: {raw.problem} (spm_aec bag recover IN OUT completes it)"]
+    record = raw.metadata.get(METADATA_NAME)
+    if record is not None:  # which spm_msgs layout (spm_runtime.mcap_format.MESSAGE_LAYOUT)
+        layout = RunMetadata(message_layout=str(record.get("message_layout", ""))).layout
+        run_id = record.get("run_id") or "not recorded"
+        lines.append(f"message layout {layout}, run id {run_id}")
     lines += [f"  {n:>8}  {topic}" for topic, n in counts.items()]
     return "\n".join(lines)
 

@@ -98,13 +98,14 @@ def _events(msgs: Iterable[Any]) -> list[EventRecord]:
 
 def _without_runtime_reports(events: list[EventRecord], warn: Callable[[str], None]
                              ) -> list[EventRecord]:
-    """The scenario's events; the simulator's reports on the same topic (refused commands,
-    clamped inputs) are not part of the event timeline, and are said as warnings."""
+    """The scenario's events; the reports on the same topic (the simulator's refused commands
+    and clamped inputs, the controllers' refused samples) are not part of the event timeline,
+    and are said as warnings."""
     reports = [e for e in events if e.kind in interface.RUNTIME_EVENT_KINDS]
     for kind in interface.RUNTIME_EVENT_KINDS:
         mine = [e for e in reports if e.kind == kind]
         if mine:
-            warn(f"{len(mine)} {kind} report(s) from the simulator, first at t = {mine[0].t:g} s:"
+            warn(f"{len(mine)} {kind} report(s) of the run, first at t = {mine[0].t:g} s:"
                  f" {mine[0].description}")
     return [e for e in events if e.kind not in interface.RUNTIME_EVENT_KINDS]
 

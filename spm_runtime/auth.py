@@ -133,6 +133,18 @@ def command_bytes(machine: int, step: int, u: float, status: int, run_id: bytes)
     return _COMMAND.pack(int(machine), int(step), float(u), int(status)) + bytes(run_id)
 
 
+def parse_run_id(text: str) -> bytes:
+    """A run id given in hex (a parameter, a recording's metadata); ValueError names it."""
+    try:
+        run_id = bytes.fromhex(text)
+    except ValueError:
+        run_id = b""
+    if len(run_id) != RUN_ID_BYTES or run_id == NO_RUN_ID:
+        raise ValueError(f"run id {text!r}: {2 * RUN_ID_BYTES} hex digits expected, not all "
+                         "zero")
+    return run_id
+
+
 def measurement_bytes(machine: int, bus: int, step: int, sec: int, nanosec: int,
                       quantities: tuple[float, ...] | list[float], run_id: bytes) -> bytes:
     """The tagged byte form of a measurement's fields (quantities in

@@ -461,6 +461,8 @@ def metadata_params(plan: RunPlan) -> list[str]:
 def recorder_args(plan: RunPlan) -> list[str]:
     args = ["--ros-args", *ros_param("output", str(plan.output))]
     args += ros_param("scenario", str(plan.scenario.source))
+    # another run's messages on the domain are counted, not recorded (public: on the wire)
+    args += ros_param("run_id", run_key_file(plan.key_file).run_label)
     args += ros_param("n_machines", len(plan.kinds))
     return args + metadata_params(plan)
 
@@ -521,6 +523,8 @@ class StatusWatcher:
 
     def __init__(self, env: dict[str, str], progress: Progress) -> None:
         self.progress = progress
+        self.run_id: bytes | None = None  # set once the run's key file exists
+        self.other_run = 0  # statuses of another run on the domain: counted, not shown
         # Fast DDS reads its profile from the environment: this process joins the run's
         # domain with the same settings as its children.
         for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "RMW_IMPLEMENTATION",
@@ -536,12 +540,25 @@ class StatusWatcher:
                          start_parameter_services=False)
         self.node.destroy_publisher(self.node._parameter_event_publisher)
         self.node._parameter_event_publisher = None
-        self.node.create_subscription(SimulatorStatus, interface.STATUS, progress.update,
+        self.node.create_subscription(SimulatorStatus, interface.STATUS, self.on_status,
                                       STATUS_QOS)
         # a wait set, every waiting status taken in one pass (rclpy's Python executor cost
         # about 2 ms of CPU per status, 1 status per step)
         self.loop = TakeLoop(sigint=False)
         self.loop.add_node(self.node)
+
+    def on_status(self, status: SimulatorStatus) -> None:
+        """This run's status to the progress line; another run's (two runs forced onto one
+        domain) counted: its final status must not end this run's watch."""
+        if self.run_id is not None and bytes(status.run_id) != self.run_id:
+            self.other_run += 1
+            return
+        self.progress.update(status)
+
+    def summary(self) -> str | None:
+        if not self.other_run:
+            return None
+        return f"ignored {self.other_run} /grid/status messages of another run on the domain"
 
     def take_all(self, timeout: float) -> None:
         """Wait up to timeout for a status message, then take whatever is waiting."""
@@ -736,6 +753,7 @@ def launch(plan: RunPlan) -> int:
     deaths = ChildDeaths(respawn=plan.respawn)
     made_key_file = plan.key_file is None
     plan.key_file = plan.key_file or private_key_file()
+    watcher.run_id = run_key_file(plan.key_file).run_id
     plan.machine_keys = private_machine_keys(plan)
     try:
         if plan.discovery == "server":  # first: every other participant is its client
@@ -775,7 +793,8 @@ def launch(plan: RunPlan) -> int:
             signal.signal(sig, handler)
     code = EXIT_INTERRUPTED if code is None else exit_status(code)
     code, problem = recording_outcome(plan, code)
-    notes = [note for note in (deaths.summary(), problem and f"recording: {problem}") if note]
+    notes = [note for note in (deaths.summary(), problem and f"recording: {problem}",
+                               watcher.summary()) if note]
     wall = time.monotonic() - t_start
     startup = (progress.running_since or time.monotonic()) - t_start
     print(summarize(plan, code, progress, wall, startup, notes), flush=True)

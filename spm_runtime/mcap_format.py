@@ -42,7 +42,12 @@ PROFILE = "ros2"
 METADATA_NAME = "spm_aec"  # the run's metadata record
 METADATA_KEYS = ("scenario_name", "scenario_yaml", "controller_kind", "parameters_yaml",
                  "software_version")
-OPTIONAL_METADATA_KEYS = ("run_overrides",)  # recordings made before it existed lack it
+# recordings made before these existed lack them: run_overrides; message_layout and run_id
+# (a file without message_layout has layout 1: no tag on the measurements, no run id on
+# /grid/* and the controllers' status; its messages decode with the schemas it carries)
+OPTIONAL_METADATA_KEYS = ("run_overrides", "message_layout", "run_id")
+# the layout of spm_msgs this code writes: 2 = tagged measurements, run ids on every run topic
+MESSAGE_LAYOUT = 2
 CHUNK_BYTES = 1 << 20  # a writer killed mid-run loses at most the chunk being filled (the
 # simulator's recording also what it holds for its next batch: spm_runtime.lockstep)
 
@@ -212,10 +217,13 @@ def schema_name(type_name: str) -> str:
 
 
 def run_metadata(scenario_name: str, scenario_source: str | Path, controller_kind: str,
-                 parameters_file: str, run_overrides: str) -> dict[str, str]:
+                 parameters_file: str, run_overrides: str, run_id: str = "") -> dict[str, str]:
     """The run's metadata record (METADATA_NAME): what the analysis and replay need to know
-    of the run besides its messages. run_overrides is JSON (t_end, mode, ...)."""
+    of the run besides its messages. run_overrides is JSON (t_end, mode, ...); run_id in hex
+    (public: every message carries it), "" when the writer was not told it."""
     return {
+        "message_layout": str(MESSAGE_LAYOUT),
+        "run_id": run_id,
         "scenario_name": scenario_name,
         "scenario_yaml": Path(scenario_source).read_text(),
         "controller_kind": controller_kind,

@@ -3,7 +3,10 @@
 Serialized messages are taken as they come off the wire (raw subscriptions, no decoding) and
 written with their rosbag2-format ``ros2msg`` schemas embedded, message encoding cdr, zstd
 compressed chunks: `ros2 bag`, Foxglove and the rosbags library read the file. A metadata
-record ``spm_aec`` carries the scenario, the parameters and the software version.
+record ``spm_aec`` carries the scenario, the parameters, the software version, the message
+layout and the run id. Given the run id (parameter ``run_id``, hex: the launcher passes it),
+the recorder ignores, and counts, every message that carries another run's id (two runs forced
+onto one domain); without it, it records whatever comes.
 
 Ctrl-C, SIGTERM or the end of the run close the file properly (summary and footer written);
 a killed recorder leaves every complete chunk readable by a streaming reader.
@@ -29,9 +32,11 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 
+from spm_runtime.auth import parse_run_id
 from spm_runtime.mcap_format import McapRunWriter, RunChannel, run_metadata
 from spm_runtime.qos import STATUS_QOS, profile
 from spm_runtime.spin import StopRequest, make_executor
+from spm_runtime.wire import RunFilter
 from spm_sim import interface
 from spm_sim.dynamics import case_machine_data
 from spm_sim.scenario import load_scenario
@@ -84,9 +89,12 @@ class RecorderNode(Node):
         params_file = self.declare_parameter("parameters_file", "").value
         n_override = int(self.declare_parameter("n_machines", 0).value)
         overrides = self.declare_parameter("run_overrides", "{}").value  # JSON, e.g. t_end
+        run_id = str(self.declare_parameter("run_id", "").value)  # hex; "" = any run's
         scenario = load_scenario(scenario_ref)
         n_machines = n_override or self._machine_count(scenario)
-        metadata = run_metadata(scenario.name, scenario.source, kind, params_file, overrides)
+        self.run_filter = RunFilter(parse_run_id(run_id)) if run_id else None
+        metadata = run_metadata(scenario.name, scenario.source, kind, params_file, overrides,
+                                run_id)
         self.writer = McapRunWriter(Path(output), metadata)
         self.last_message = time.monotonic()
         self.subscriptions_by_topic = {}
@@ -94,7 +102,7 @@ class RecorderNode(Node):
             channel = self.writer.add_channel(spec.topic, spec.type_name)
             self.subscriptions_by_topic[spec.topic] = self.create_subscription(
                 message_class(spec.type_name), spec.topic,
-                lambda data, c=channel: self.on_message(c, data),
+                lambda data, c=channel, s=spec: self.on_message(c, s.topic, s.type_name, data),
                 profile(replace(spec.qos, depth=max(spec.qos.depth, RECORDER_DEPTH))), raw=True)
         # The simulator waits for this before step 0, so no sample of the run goes unrecorded.
         self.ready_pub = self.create_publisher(Bool, interface.RECORDER_READY, STATUS_QOS)
@@ -117,14 +125,17 @@ class RecorderNode(Node):
     def _machine_count(scenario) -> int:
         return len(case_machine_data(scenario.case, scenario.dynamics))
 
-    def on_message(self, channel: RunChannel, data: bytes) -> None:
-        self.writer.write(channel, data, time.time_ns())
+    def on_message(self, channel: RunChannel, topic: str, type_name: str, data: bytes) -> None:
         self.last_message = time.monotonic()
+        if self.run_filter is not None and not self.run_filter.admits(topic, type_name, data):
+            return
+        self.writer.write(channel, data, time.time_ns())
 
     def close(self) -> None:
         self.writer.close()
+        ignored = "" if self.run_filter is None else f"; {self.run_filter.summary()}"
         self.get_logger().info(
-            f"closed {self.writer.path}: {self.writer.messages} messages")
+            f"closed {self.writer.path}: {self.writer.messages} messages{ignored}")
 
 
 DRAIN_QUIET_S = 0.5  # on a stop request, record until nothing came for this long

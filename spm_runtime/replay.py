@@ -3,7 +3,7 @@
     spm_aec replay RUN.mcap [--machine J ...] [--params FILE] [--kind aec|rnc|none]
                             [--tolerance 1e-12]
 
-The recorded /machine_NN/measurement messages are re-published, as recorded (raw CDR bytes),
+The recorded /machine_NN/measurement messages are re-published, with their recorded values,
 in step order into freshly started controller processes, one per machine, configured as the
 launcher configures them (spm_runtime.launcher: make_plan, controller_args, executable,
 ProcessSet) with the run's own scenario and, by default, the parameters recorded in the
@@ -12,7 +12,10 @@ use sim time) and every machine's measurement of step k, waits for the answers t
 re-sends on a timeout (a controller answers a repeated step from its cache), then goes on to
 k + 1. Each fresh command u is compared with the recorded command of the same step: the same
 code and parameters must reproduce them exactly (CDR carries float64 bits unchanged), so the
-default tolerance is 1e-12.
+default tolerance is 1e-12. The measurements are read with the schema the file carries, so a
+recording of an older message layout (no tag, metadata without message_layout) replays
+alike; each sample is sent in this version's layout, tagged with the replay's own key for the
+recorded run id (the recorded tags were made with that run's secret, which is gone).
 
 Exit status: 0 every machine reproduced its commands, 1 some did not (or did not answer),
 2 unusable input (file, options).
@@ -28,7 +31,7 @@ import signal
 import sys
 import tempfile
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +41,6 @@ from builtin_interfaces.msg import Time
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from spm_msgs.msg import ExcitationCommand, MachineMeasurement
@@ -46,6 +48,7 @@ from spm_msgs.msg import ExcitationCommand, MachineMeasurement
 from aec_node.kinds import kind_names
 from spm_runtime import launcher
 from spm_runtime.auth import RunKeys, run_key_file, write_key_file, write_machine_key_files
+from spm_runtime.cdr import cdr_decoder
 from spm_runtime.dds import free_domain_id, ros_environment
 from spm_runtime.launcher import RunPlan, controller_args, controller_process
 from spm_runtime.mcap_format import METADATA_KEYS, METADATA_NAME, OPTIONAL_METADATA_KEYS
@@ -54,6 +57,7 @@ from spm_runtime.qos import CLOCK_QOS, COMMAND_QOS, MEASUREMENT_QOS
 from spm_runtime.spin import make_executor
 from spm_sim import interface
 from spm_sim.interface import MachineId, machine_topic
+from spm_sim.measurement import LocalMeasurement
 from spm_sim.paths import config_dir
 from spm_sim.trajectory import RunMetadata
 
@@ -69,7 +73,8 @@ class MachineRecording:
     """One machine's recorded traffic."""
 
     machine: int  # 1-based
-    measurements: dict[int, bytes] = field(default_factory=dict)  # step -> CDR (first copy)
+    # step -> the sample as recorded (first copy), untagged: the replay tags it with its key
+    measurements: dict[int, MachineMeasurement] = field(default_factory=dict)
     stamps: dict[int, int] = field(default_factory=dict)  # step -> stamp, ns
     commands: dict[int, tuple[float, int]] = field(default_factory=dict)  # step -> (u, status)
     kind: str = ""
@@ -116,9 +121,10 @@ def read_recording(path: Path, machines: Iterable[int] | None) -> Recording:
         except (McapError, EOFError, ValueError) as exc:
             complete = False
             LOG.warning("%s: reading stopped early (%s)", path, exc)
+    decoders: dict[int, Callable[[bytes], Any]] = {}  # by schema id: the file's own layout
     with path.open("rb") as stream:
         try:
-            for _schema, channel, message in NonSeekingReader(stream).iter_messages():
+            for schema, channel, message in NonSeekingReader(stream).iter_messages():
                 found = machine_topic(channel.topic)
                 if found is None or found[1] not in ("measurement", "command"):
                     continue
@@ -126,10 +132,13 @@ def read_recording(path: Path, machines: Iterable[int] | None) -> Recording:
                 if wanted is not None and int(machine) not in wanted:
                     continue
                 rec = recs.setdefault(int(machine), MachineRecording(int(machine)))
+                if schema.id not in decoders:
+                    decoders[schema.id] = cdr_decoder(schema.name, schema.data.decode())
+                decoded = decoders[schema.id](bytes(message.data))
                 if what == "measurement":
-                    _store_measurement(rec, bytes(message.data))
+                    _store_measurement(rec, decoded)
                 else:
-                    _store_command(rec, bytes(message.data))
+                    _store_command(rec, decoded)
         except (McapError, EOFError, ValueError) as exc:  # a file cut short: use what was read
             complete = False
             LOG.warning("%s: reading stopped early (%s)", path, exc)
@@ -139,21 +148,27 @@ def read_recording(path: Path, machines: Iterable[int] | None) -> Recording:
     return Recording(path, metadata, dict(sorted(recs.items())), complete)
 
 
-def _store_measurement(rec: MachineRecording, data: bytes) -> None:
-    msg = deserialize_message(data, MachineMeasurement)
+def _store_measurement(rec: MachineRecording, decoded: Any) -> None:
+    """decoded: the message as the file's schema reads it (any layout)."""
+    msg = MachineMeasurement(machine_index=int(decoded.machine_index), bus=int(decoded.bus),
+                             step=int(decoded.step), run_id=list(bytes(decoded.run_id)),
+                             **{q: float(getattr(decoded, q))
+                                for q in LocalMeasurement.QUANTITIES})
+    msg.header.frame_id = decoded.header.frame_id
+    msg.header.stamp = Time(sec=int(decoded.header.stamp.sec),
+                            nanosec=int(decoded.header.stamp.nanosec))
     if msg.machine_index != rec.machine:
         rec.measurement_conflicts += 1
         return
     if msg.step in rec.measurements:
-        if rec.measurements[msg.step] != data:
+        if rec.measurements[msg.step] != msg:
             rec.measurement_conflicts += 1
         return
-    rec.measurements[msg.step], rec.run_id = data, rec.run_id or bytes(msg.run_id)
+    rec.measurements[msg.step], rec.run_id = msg, rec.run_id or bytes(msg.run_id)
     rec.stamps[msg.step] = msg.header.stamp.sec * interface.NS_PER_S + msg.header.stamp.nanosec
 
 
-def _store_command(rec: MachineRecording, data: bytes) -> None:
-    msg = deserialize_message(data, ExcitationCommand)
+def _store_command(rec: MachineRecording, msg: Any) -> None:
     rec.kind = rec.kind or msg.controller_kind
     if msg.step in rec.commands and rec.commands[msg.step][0] != float(msg.u):
         rec.command_conflicts += 1
@@ -331,9 +346,11 @@ def stop_controllers(procs: ProcessSet) -> None:
 class Replayer:
     """The replay node: lockstep publisher of recorded measurements, collector of answers."""
 
-    def __init__(self, recs: dict[int, MachineRecording], procs: ProcessSet) -> None:
+    def __init__(self, recs: dict[int, MachineRecording], procs: ProcessSet,
+                 keys: RunKeys) -> None:
         self.recs = recs
         self.procs = procs
+        self.signers = {j: keys.signer(j) for j in recs}
         self.node = Node("replay")
         self.clock_pub = self.node.create_publisher(Clock, interface.CLOCK, CLOCK_QOS)
         self.pubs = {j: self.node.create_publisher(MachineMeasurement,
@@ -357,7 +374,13 @@ class Replayer:
         sec, nanosec = divmod(stamp, interface.NS_PER_S)
         self.clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
         for j in machines:
-            self.pubs[j].publish(self.recs[j].measurements[step])  # raw CDR, as recorded
+            msg = self.recs[j].measurements[step]
+            if not any(msg.auth_tag):  # tagged once, with the replay's key
+                msg.auth_tag = list(self.signers[j].sample_tag(
+                    msg.machine_index, msg.bus, msg.step, msg.header.stamp.sec,
+                    msg.header.stamp.nanosec,
+                    [getattr(msg, q) for q in LocalMeasurement.QUANTITIES]))
+            self.pubs[j].publish(msg)
 
     def dead_controllers(self) -> list[str]:
         return [n for n, p in self.procs.procs.items() if p.poll() is not None]
@@ -386,11 +409,12 @@ class Replayer:
 
 
 def replay(recs: dict[int, MachineRecording], procs: ProcessSet, step_timeout: float,
-           handshake_timeout: float) -> dict[int, dict[int, tuple[float, int]]]:
-    """All recorded steps in order; fresh answers per machine and step."""
+           handshake_timeout: float, keys: RunKeys) -> dict[int, dict[int, tuple[float, int]]]:
+    """All recorded steps in order; fresh answers per machine and step (samples tagged with
+    keys, the replay's)."""
     steps = sorted(set().union(*(r.measurements for r in recs.values())))
     fresh: dict[int, dict[int, tuple[float, int]]] = {j: {} for j in recs}
-    player = Replayer(recs, procs)
+    player = Replayer(recs, procs, keys)
     t0, last_report = time.monotonic(), 0.0
     try:
         for i, step in enumerate(steps):
@@ -471,7 +495,8 @@ def run_replay(args: argparse.Namespace) -> int:
         rclpy.init(args=["--ros-args", "--disable-stdout-logs"],
                    signal_handler_options=SignalHandlerOptions.NO)
         try:
-            fresh = replay(recs, procs, args.step_timeout, args.handshake_timeout)
+            fresh = replay(recs, procs, args.step_timeout, args.handshake_timeout,
+                           run_key_file(plan.key_file))
         except RuntimeError as exc:
             LOG.error("%s (logs: %s)", exc, log_dir)
             fresh = {j: {} for j in recs}

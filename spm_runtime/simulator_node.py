@@ -222,7 +222,8 @@ class SimulatorNode(Node):
         overrides = str(self.declare_parameter("run_overrides", "{}").value)
         if not output:
             return None
-        metadata = run_metadata(scenario.name, scenario.source, kind, params_file, overrides)
+        metadata = run_metadata(scenario.name, scenario.source, kind, params_file, overrides,
+                                self.keys.run_label)
         return RunRecording(Path(output), metadata, self.m)
 
     def _create_interfaces(self) -> None:

@@ -65,7 +65,18 @@ class RunMetadata:
     parameters_yaml: str = ""
     software_version: str = ""
     run_overrides: str = ""  # JSON: what the launcher changed of the scenario (t_end, ...)
+    message_layout: str = ""  # spm_msgs layout of the file ("" in files before it: layout 1)
+    run_id: str = ""  # hex; "" in files before it
     present: bool = False  # a recording carried the spm_aec metadata record
+
+    @property
+    def layout(self) -> int:
+        """The file's message layout: 1 (measurements untagged, no run id on /grid/* and the
+        controllers' status) when the metadata does not say (spm_runtime.mcap_format)."""
+        try:
+            return int(self.message_layout) if self.message_layout else 1
+        except ValueError:
+            return 1
 
     def overrides(self) -> dict[str, Any]:
         try:
