@@ -241,6 +241,15 @@ class CommandBoard:
             self.u_new[j] = undelivered_input(float(self.u_applied[j]), self.missing_policy)
             self.answered[j] = True
 
+    def take(self, j: int, admission: Admission, realtime: bool) -> bool:
+        """What the gate's verdict on machine j's command means for this step's input; False
+        when the command was refused (REFUSED, INTRUSION)."""
+        if admission.verdict is Verdict.APPLY:
+            self.accept(j, admission.u, admission.step)
+        elif admission.verdict is Verdict.LATE and realtime:
+            self.accept_late(j, admission.u, admission.step)
+        return admission.verdict not in (Verdict.REFUSED, Verdict.INTRUSION)
+
     def accept(self, j: int, u: float, step: int) -> None:
         """The answer to the current step."""
         self.u_new[j] = u

@@ -60,7 +60,6 @@ from spm_runtime.lockstep import (
     CommandGate,
     Pacing,
     RunRecording,
-    Verdict,
     input_limits,
 )
 from spm_runtime.mcap_format import SchemaError, run_metadata
@@ -316,11 +315,7 @@ class SimulatorNode(Node):
 
     def apply(self, machine: MachineId, admission: Admission) -> None:
         """What the gate's verdict on a command means for this step's input."""
-        if admission.verdict is Verdict.APPLY:
-            self.board.accept(machine.position, admission.u, admission.step)
-        elif admission.verdict is Verdict.LATE and self.mode == "realtime":
-            self.board.accept_late(machine.position, admission.u, admission.step)
-        elif admission.verdict in (Verdict.REFUSED, Verdict.INTRUSION):
+        if not self.board.take(machine.position, admission, self.mode == "realtime"):
             self.refuse(machine, admission.reason)
 
     def refuse(self, machine: MachineId, why: str) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import subprocess
 import sys
@@ -135,6 +136,49 @@ def test_held_messages_are_delivered_when_due_and_not_before():
     clock.now += 0.002
     assert links.release() == 3 and got == [-1, 0, 1, 2]
     assert links.next_due() == float("inf")
+
+
+def test_in_realtime_a_reordered_late_answer_never_replaces_a_newer_steps_command():
+    """The link filters' random delay (uniform over 0-3 periods) reorders machine 1's answers:
+    a later step's often arrives before an earlier one's. Through the simulator's gate and
+    board, the input applied at each step is never an older step's than the one before it,
+    and the reordering did happen (older answers came after newer ones and were not taken)."""
+    from spm_runtime.auth import RunKeys
+    from spm_runtime.lockstep import CommandBoard, CommandGate
+
+    period = 0.01
+    clock = FakeClock()
+    links = Links(parse_links({"seed": 3, "command": {"random_delay": {
+        "distribution": "uniform", "min": 0.0, "max": 3 * period}}}, M), clock)
+    keys = RunKeys.fresh()
+    signer = keys.signer(1)
+    gate = CommandGate(keys, np.full(M, np.inf))
+    board = CommandBoard(M, "hold", 5)
+    arrived: list[int] = []  # the steps of machine 1's answers, in the order they came
+    applied_steps: list[int] = []
+    current = [0]  # the simulator's step when a held answer comes in
+
+    def deliver(step: int) -> None:  # u = the step answered: the input applied says which
+        arrived.append(step)
+        u = float(step)
+        board.take(0, gate.admit(0, current[0], 1, step, u, 0, keys.run_id,
+                                 signer.tag(1, step, u, 0)), realtime=True)
+
+    for k in range(400):
+        current[0] = k
+        board.open_step()
+        gate.open_step()
+        links.pass_message("command", 0, k, lambda k=k: deliver(k))
+        for _ in range(10):  # the period passes: what is due comes in
+            clock.now += period / 10
+            links.release()
+        board.close_step()
+        applied_steps.append(int(board.u_step[0]))
+        assert board.u_applied[0] == board.u_step[0] or board.u_step[0] < 0
+    inversions = sum(1 for a, b in itertools.pairwise(arrived) if b < a)
+    assert inversions > 20, inversions  # the delay did reorder them
+    assert all(b >= a for a, b in itertools.pairwise(applied_steps))
+    assert len(set(applied_steps)) > 100  # and the input did follow the answers
 
 
 def test_random_delays_follow_their_distribution():
