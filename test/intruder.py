@@ -12,11 +12,20 @@
                                         machine J; until the run is done
   python intruder.py samples KEY J      send machine J's controller a sample of another run,
                                         then one of the run of KEY; print which were answered
+  python intruder.py forge J            follow machine J's samples and, at every step k it
+                                        sees, publish on J's measurement topic: a sample of
+                                        another run (validly tagged with that run's key), the
+                                        genuine sample with v_t changed (a bad tag), a sample of
+                                        its own with the right run id and a made-up tag, and
+                                        the genuine sample it recorded 40 steps earlier (a
+                                        replay); prints what it sent when the run is done
 
 Prints "ready" on stderr once its node exists.
 """
 
+import copy
 import json
+import secrets
 import sys
 import time
 
@@ -29,6 +38,7 @@ from spm_runtime.qos import COMMAND_QOS, MEASUREMENT_QOS, STATUS_QOS
 from spm_runtime.wire import command_message
 from spm_sim import interface
 from spm_sim.interface import MachineId
+from spm_sim.measurement import LocalMeasurement
 
 REPLAY_LAG = 40  # steps: far beyond the simulator's replay window
 
@@ -92,6 +102,74 @@ def attack(node: Node, j: int) -> dict:
     return sent
 
 
+def retagged(msg: MachineMeasurement, keys: RunKeys) -> MachineMeasurement:
+    """msg as a sample of the run of keys, validly tagged with that run's machine key."""
+    out = copy.deepcopy(msg)
+    out.run_id = list(keys.run_id)
+    out.auth_tag = list(keys.signer(msg.machine_index).sample_tag(
+        msg.machine_index, msg.bus, msg.step, msg.header.stamp.sec, msg.header.stamp.nanosec,
+        [getattr(msg, q) for q in LocalMeasurement.QUANTITIES]))
+    return out
+
+
+def forge(node: Node, j: int) -> dict:
+    """One forged sample per genuine one it sees, the four kinds in turn: a controller's
+    reader keeps only the newest sample, so a burst would hide all but its last."""
+    machine = MachineId(j)
+    follower = Follower(node)
+    pub = node.create_publisher(MachineMeasurement, machine.measurement_topic, MEASUREMENT_QOS)
+    seen: list[MachineMeasurement] = []
+    genuine: dict[int, MachineMeasurement] = {}
+    node.create_subscription(MachineMeasurement, machine.measurement_topic, seen.append,
+                             MEASUREMENT_QOS)
+    other_run = RunKeys.fresh()
+    kinds = ("other_run", "bad_tag", "made_up_tag", "replayed")
+    sent = dict.fromkeys(kinds, 0) | {"steps_seen": 0}
+    last_step, turn = -1, 0
+    give_up = time.monotonic() + 600
+    while rclpy.ok() and not follower.done and time.monotonic() < give_up:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        # its own samples come back too: only the simulator's count
+        fresh = [m for m in seen if m.step > last_step and m.header.frame_id != "intruder"]
+        seen.clear()
+        for m in fresh:
+            last_step = m.step
+            genuine.setdefault(m.step, m)
+            sent["steps_seen"] += 1
+            old = genuine.get(m.step - REPLAY_LAG)
+            kind = kinds[turn % len(kinds)]
+            turn += 1
+            if kind == "replayed" and old is None:
+                kind = "bad_tag"
+            pub.publish(forged_sample(kind, m, old, other_run))
+            sent[kind] += 1
+    return sent
+
+
+def forged_sample(kind: str, m: MachineMeasurement, old: MachineMeasurement | None,
+                  other_run: RunKeys) -> MachineMeasurement:
+    """A forged sample of this kind, made from the genuine sample m of its step."""
+    if kind == "replayed":
+        return old  # exactly as the simulator sent it, 40 steps before
+    out = marked(m)
+    if kind == "other_run":
+        out.v_t = 0.5
+        return retagged(out, other_run)  # validly tagged, for the other run
+    if kind == "bad_tag":
+        out.v_t = 0.5  # the genuine tag over other values
+        return out
+    out.omega, out.auth_tag = 3.0, list(secrets.token_bytes(32))  # right run id, made-up tag
+    return out
+
+
+def marked(msg: MachineMeasurement) -> MachineMeasurement:
+    """A copy marked (its frame id, which no tag covers) so that the intruder tells its own
+    samples from the simulator's when they come back."""
+    out = copy.deepcopy(msg)
+    out.header.frame_id = "intruder"
+    return out
+
+
 def insider(node: Node, key_file: str, j: int, u: float) -> dict:
     """Answers every machine with the run's key (the plant must still clamp u)."""
     keys = read_key_file(key_file)
@@ -128,8 +206,9 @@ def samples(node: Node, key_file: str, j: int) -> dict:
     pub = node.create_publisher(MachineMeasurement, machine.measurement_topic, MEASUREMENT_QOS)
     values = dict(machine_index=j, v_t=1.0, delta_rel=0.3, omega=0.0, p_e=1.0, q_e=0.2,
                   e_q_prime=1.05, e_fd=1.8)
-    foreign = MachineMeasurement(step=0, run_id=list(RunKeys.fresh().run_id), **values)
-    own = MachineMeasurement(step=1, run_id=list(keys.run_id), **values)
+    # each validly tagged for its own run (the simulator of the run of KEY would send own)
+    foreign = retagged(MachineMeasurement(step=0, **values), RunKeys.fresh())
+    own = retagged(MachineMeasurement(step=1, **values), keys)
     deadline = time.monotonic() + 60
     while 1 not in answers and time.monotonic() < deadline:
         pub.publish(foreign)
@@ -150,6 +229,8 @@ def main() -> None:
     mode, args = sys.argv[1], sys.argv[2:]
     if mode == "attack":
         result = attack(node, int(args[0]))
+    elif mode == "forge":
+        result = forge(node, int(args[0]))
     elif mode == "insider":
         result = insider(node, args[0], int(args[1]), float(args[2]))
     else:

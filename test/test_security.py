@@ -15,10 +15,13 @@ from rosbags.highlevel import AnyReader
 
 from aec_node.closed_loop import run_closed_loop
 from aec_node.settings import read_parameters_file
+from spm_analysis.runs import read_run
 from spm_runtime.auth import RunKeys, write_key_file
 from spm_runtime.dds import free_domain_id, ros_environment
 from spm_runtime.lockstep import input_limits
+from spm_runtime.mcap_format import MESSAGE_LAYOUT
 from spm_sim import interface
+from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
 from spm_sim.scenario import load_scenario
 from spm_sim.simulator import unit_field_limits
@@ -94,6 +97,59 @@ def test_forged_replayed_and_other_runs_commands_are_never_applied_and_are_repor
         np.testing.assert_allclose(ros, getattr(reference, name), rtol=0, atol=1e-9,
                                    err_msg=name)
     assert not np.any(np.array([s.u[VICTIM - 1] for s in snapshots]) == 1.0)  # forged u = 1
+
+
+def test_forged_replayed_and_other_runs_samples_are_never_used_and_are_reported(tmp_path):
+    """The forged-command test, done for measurements: the intruder publishes on the victim's
+    measurement topic, at every step it sees, a sample of another run (validly tagged for that
+    run), the genuine sample with v_t changed (its tag no longer fits), a sample with the
+    right run id and a made-up tag, and the genuine sample of 40 steps before. The controller
+    answers none: the run is the in-process closed loop to 1e-9; it counts them in its status
+    and reports each kind on /grid/events."""
+    t_end = 4.0
+    out = tmp_path / "forged_samples.mcap"
+    domain = free_domain_id()
+    intruder = start_intruder(ros_environment(domain, many_participants=True), "forge",
+                              str(VICTIM))
+    try:
+        run = subprocess.run(
+            [sys.executable, "-m", "spm_runtime.launcher", SCENARIO, "--composed", "--t-end",
+             str(t_end), "--output", str(out), "--domain-id", str(domain)],
+            capture_output=True, text=True, timeout=600)
+        sent = finish(intruder)
+    finally:
+        if intruder.poll() is None:
+            intruder.kill()
+            intruder.communicate()
+    assert run.returncode == 0, run.stdout + run.stderr[-3000:]
+    assert "outcome: completed" in run.stdout
+    assert sent["steps_seen"] > 30 and sent["replayed"] > 5, sent
+    # not one of them was used: the run is the in-process closed loop
+    snapshots = read_topic(out, interface.SNAPSHOT)
+    reference = run_closed_loop(load_scenario(SCENARIO).with_horizon(t_end), PARAMS,
+                                kinds=["aec"] * N_MACHINES)
+    for name in ("u", "omega", "bus_v", "e_fd"):
+        ros = np.array([getattr(s, name) for s in snapshots])
+        np.testing.assert_allclose(ros, getattr(reference, name), rtol=0, atol=1e-9,
+                                   err_msg=name)
+    # the victim's controller counted them (its status) and reported every kind (events)
+    run_id = bytes(snapshots[0].run_id)
+    statuses = [s for s in read_topic(out, MachineId(VICTIM).controller_status_topic)]
+    assert statuses and all(bytes(s.run_id) == run_id for s in statuses)
+    forged = sent["other_run"] + sent["bad_tag"] + sent["made_up_tag"] + sent["replayed"]
+    assert 0 < statuses[-1].intrusions <= forged
+    assert statuses[-1].intrusions >= sent["replayed"]  # a fraction, whatever the timing
+    others = [read_topic(out, MachineId(j).controller_status_topic)[-1].intrusions
+              for j in (1, 20, 54)]
+    assert others == [0, 0, 0]  # only the victim's topic carried them
+    reports = [e for e in read_topic(out, interface.EVENTS)
+               if e.kind == interface.EVENT_MEASUREMENT_INTRUSION]
+    texts = [e.description for e in reports]
+    for why in ("another run's", "invalid tag", "replay of step"):
+        assert any(f"machine {VICTIM}: refused a measurement, {why}" in r for r in texts), why
+    assert all(bytes(e.run_id) == run_id for e in reports)
+    assert all(bytes(s.run_id) == run_id for s in read_topic(out, interface.STATUS))
+    assert read_run(out).metadata.layout == MESSAGE_LAYOUT
 
 
 def test_two_runs_forced_onto_one_domain_do_not_touch_each_other(tmp_path):
