@@ -4,6 +4,7 @@ tmp_path)."""
 import io
 import json
 import math
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -174,10 +175,25 @@ def test_truncated_file_keeps_complete_chunks(tmp_path, aec_file):
         read_run(cut, allow_incomplete=False)
 
 
+def middle_chunk_byte(data: bytes) -> int:
+    """The offset of a byte in the middle of the chunk record nearest the file's middle (a
+    byte elsewhere, a message index, is not read by a streaming reader)."""
+    chunk_opcode, offset, best = 0x06, 8, None  # after the magic; MCAP records: op, u64, body
+    while offset < len(data) - 8:
+        length = struct.unpack_from("<Q", data, offset + 1)[0]
+        middle = offset + 9 + length // 2
+        if data[offset] == chunk_opcode and (best is None or abs(middle - len(data) // 2)
+                                             < abs(best - len(data) // 2)):
+            best = middle
+        offset += 9 + length
+    assert best is not None
+    return best
+
+
 def test_corrupt_chunk_is_detected(tmp_path):
     full = write(tmp_path / "c.mcap", chunk_size=16 * 1024, metadata=None)
     data = bytearray(full.read_bytes())
-    data[len(data) // 2] ^= 0xFF
+    data[middle_chunk_byte(data)] ^= 0xFF
     full.write_bytes(bytes(data))
     run = read_run(full)
     assert not run.complete and len(run.t) < N
