@@ -122,7 +122,9 @@ def run_host(plan: RunPlan, own: argparse.Namespace) -> int:
         address = plan.deployment.hosts[plan.host].address
         LOG.info("host %s (%s): controllers of machines %s on ROS_DOMAIN_ID %d; logs in %s",
                  plan.host, address, [int(m) for m in machines], plan.domain_id, plan.log_dir)
-        if machines:
+        if machines:  # another run's statuses on the domain do not end this host's watch
+            watcher.run_id = read_key_file(machine_key_path(plan.machine_keys,
+                                                            machines[0])).run_id
             start_controllers(procs, plan, stop)
             code = follow(procs, watcher, progress, stop, own.wait)
         else:

@@ -625,6 +625,9 @@ class SimulatorNode(Node):
         if self.status_listener is not None:
             self.status_listener.stop()
             self.status_listener.drain(self.recording)
+            if self.status_listener.run_filter.total:
+                self.get_logger().warning(f"controller statuses and reports: "
+                                          f"{self.status_listener.run_filter.summary()}")
             self.status_listener = None
         if self.recording is not None:
             if self.links.active:  # what the link filters did (spm_runtime.links)

@@ -264,3 +264,78 @@ def test_the_sizes_are_the_message_definitions():
     command = arrays(interface.COMMAND_TYPE)
     assert command["run_id"] == RUN_ID_BYTES and command["auth_tag"] == TAG_BYTES
     assert arrays(interface.MEASUREMENT_TYPE)["run_id"] == RUN_ID_BYTES
+
+
+# ----------------------------------------------------------------------------- measurements
+def genuine_sample(keys, machine: int = 3, step: int = 40, v_t: float = 1.02):
+    from spm_runtime.sample_gate import ReceivedSample
+    from spm_sim.measurement import LocalMeasurement
+    quantities = (v_t, 0.3, 0.0, 1.1, 0.2, 1.05, 1.8)
+    sec, nanosec = 0, step * 10_000_000
+    m = LocalMeasurement(machine, 12, step, step * 0.01, *quantities)
+    tag = keys.signer(machine).sample_tag(machine, 12, step, sec, nanosec, quantities)
+    return ReceivedSample(m, keys.run_id, sec, nanosec, quantities, tag)
+
+
+def test_a_sample_tag_is_hmac_sha256_of_the_documented_bytes():
+    from spm_runtime.auth import measurement_bytes
+    keys = RunKeys.fresh()
+    quantities = (1.0, 0.25, -0.5, 2.0, 0.125, 1.5, 3.0)
+    data = measurement_bytes(7, 100, 2**40, 3, 500, quantities, keys.run_id)
+    assert data == struct.pack(">HIQiI7d", 7, 100, 2**40, 3, 500, *quantities) + keys.run_id
+    assert len(data) == 94 != len(command_bytes(7, 1, 0.0, 0, keys.run_id))
+    assert keys.signer(7).sample_tag(7, 100, 2**40, 3, 500, quantities) == hmac.digest(
+        keys.machine_key(7), data, "sha256")
+
+
+def test_the_sample_gate_passes_the_genuine_sample_and_refuses_the_rest():
+    from spm_runtime.sample_gate import REPORT_EVERY_STEPS, SampleGate
+    keys = RunKeys.fresh()
+    gate = SampleGate(keys.signer(3), 3)
+    good = genuine_sample(keys)
+    assert gate.refusal(good, None) is None and gate.refusal(good, 45) is None
+    other = genuine_sample(RunKeys.fresh())  # validly tagged for another run
+    assert "another run's" in gate.refusal(other, 45)
+    tampered = good._replace(quantities=(0.5, *good.quantities[1:]))
+    assert "invalid tag (step 40)" in gate.refusal(tampered, 45)
+    assert "invalid tag" in gate.refusal(good._replace(sec=1), 45)  # the stamp is tagged
+    assert "invalid tag" in gate.refusal(good._replace(tag=os.urandom(32)), 45)
+    assert "invalid tag" in gate.refusal(genuine_sample(keys, machine=4), 45)  # 4's key
+    late = 40 + REPLAY_WINDOW_STEPS
+    assert gate.refusal(good, late) is None  # a late copy: stale, not an intrusion
+    assert gate.refusal(good, late + 1) == "machine 3: refused a measurement, replay of step 40"
+    assert gate.intrusions == 6 and gate.by_kind == {"run": 1, "tag": 4, "replay": 1}
+    reports = gate.take_reports()  # each kind once: the first of it
+    assert [r.split(", ", 1)[1].split(" (")[0] for r in reports] == [
+        "another run's", "invalid tag", "replay of step 40"]
+    assert gate.take_reports() == []
+    gate.refusal(other, 45 + REPORT_EVERY_STEPS - 1)  # too soon for another report
+    assert gate.take_reports() == []
+    gate.refusal(other, 45 + REPORT_EVERY_STEPS)
+    assert gate.take_reports() == [f"machine 3: refused a measurement, another run's (run id "
+                                   f"{other.run_id.hex()[:8]}..) (3 of this kind so far)"]
+
+
+def test_a_run_id_given_in_hex_is_checked():
+    from spm_runtime.auth import parse_run_id
+    keys = RunKeys.fresh()
+    assert parse_run_id(keys.run_label) == keys.run_id
+    for bad in ("", "00" * 16, "zz" * 16, "ab" * 15):
+        with pytest.raises(ValueError, match="32 hex digits"):
+            parse_run_id(bad)
+
+
+def test_the_board_never_puts_an_older_steps_command_over_a_newer_one():
+    from spm_runtime.lockstep import CommandBoard
+    board = CommandBoard(2, "hold", 5)
+    board.open_step()
+    board.accept(0, 0.5, 10)  # step 10's own answer
+    assert not board.accept_late(0, 0.4, 9)  # answered already
+    assert board.accept_late(1, 0.3, 8) and not board.accept_late(1, 0.2, 7)  # reordered
+    assert board.accept_late(1, 0.35, 9)  # newer than the late one held
+    board.close_step()
+    assert list(board.u_applied) == [0.5, 0.35] and list(board.u_step) == [10, 9]
+    board.open_step()  # step 11: machine 1's answer to step 8 comes now, after step 9's
+    assert not board.accept_late(1, 0.3, 8)
+    board.close_step()
+    assert list(board.u_applied) == [0.5, 0.35] and list(board.u_step) == [10, 9]
