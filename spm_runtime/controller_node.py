@@ -124,7 +124,7 @@ class ControllerNode(Node):
             Throttle(logger, SAID_EVERY_S) for _ in range(4))
         self.estimator_state = 0  # ControllerStatus.ESTIMATOR_*
         self.last_status_step: int | None = None
-        self.bus = 0  # the machine's bus, from its first genuine sample (the reports' bus)
+        self.bus = 0  # the machine's bus, from its genuine samples (the reports' bus)
         machine = self.machine
         self.wire = wire
         raw = wire == "bytes"
@@ -302,8 +302,11 @@ class ControllerNode(Node):
         self.stop_waiting_on = None
 
     def _is_mine(self, m: LocalMeasurement, run_id: bytes) -> bool:
-        if run_id != self.keys.run_id:  # a direct route is this run's; decoded ones checked
-            raise AssertionError("a sample of another run passed the sample gate")
+        if run_id != self.keys.run_id:  # decoded ones were checked; a direct route's simulator
+            # with another run's key file than this node's is a misconfiguration
+            self.said_refused.warning(f"ignored a sample of run {run_id.hex()[:8]}.. handed "
+                                      "over directly: this node has another run's key file")
+            return False
         if m.machine_index == self.machine:
             self.last_t, self.bus = m.t, m.bus
             if self.controller.is_stale(m.step):  # answered as new, it would move the state

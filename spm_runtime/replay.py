@@ -55,6 +55,7 @@ from spm_runtime.mcap_format import METADATA_KEYS, METADATA_NAME, OPTIONAL_METAD
 from spm_runtime.processes import ProcessSet
 from spm_runtime.qos import CLOCK_QOS, COMMAND_QOS, MEASUREMENT_QOS
 from spm_runtime.spin import make_executor
+from spm_runtime.wire import tag_measurement
 from spm_sim import interface
 from spm_sim.interface import MachineId, machine_topic
 from spm_sim.measurement import LocalMeasurement
@@ -376,10 +377,7 @@ class Replayer:
         for j in machines:
             msg = self.recs[j].measurements[step]
             if not any(msg.auth_tag):  # tagged once, with the replay's key
-                msg.auth_tag = list(self.signers[j].sample_tag(
-                    msg.machine_index, msg.bus, msg.step, msg.header.stamp.sec,
-                    msg.header.stamp.nanosec,
-                    [getattr(msg, q) for q in LocalMeasurement.QUANTITIES]))
+                tag_measurement(msg, self.signers[j])
             self.pubs[j].publish(msg)
 
     def dead_controllers(self) -> list[str]:

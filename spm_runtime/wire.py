@@ -89,6 +89,16 @@ def fill_measurements(msgs: list[MachineMeasurement], meas: MeasurementSet,
                                               stamp.sec, stamp.nanosec, row))
 
 
+def tag_measurement(msg: MachineMeasurement, signer: CommandSigner) -> MachineMeasurement:
+    """msg with its tag set: signer's (its machine's key of a run) over its fields as they are
+    (and its run id set to the signer's): the replay's and the tests' samples."""
+    msg.run_id = list(signer.run_id)
+    msg.auth_tag = list(signer.sample_tag(
+        msg.machine_index, msg.bus, msg.step, msg.header.stamp.sec, msg.header.stamp.nanosec,
+        [getattr(msg, q) for q in LocalMeasurement.QUANTITIES]))
+    return msg
+
+
 def local_measurement(msg: MachineMeasurement) -> ReceivedSample:
     """The sample, the run id and the tag it carries (wire "messages")."""
     quantities = tuple(getattr(msg, name) for name in LocalMeasurement.QUANTITIES)

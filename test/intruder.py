@@ -20,6 +20,10 @@
                                         the genuine sample it recorded 40 steps earlier (a
                                         replay); prints what it sent when the run is done
 
+  python intruder.py grid               publish, every 20 ms until the run is done, another
+                                        run's /grid/snapshot, /grid/events and /grid/status (a
+                                        final one: state DONE) on the domain; prints how many
+
 Prints "ready" on stderr once its node exists.
 """
 
@@ -31,26 +35,35 @@ import time
 
 import rclpy
 from rclpy.node import Node
-from spm_msgs.msg import ExcitationCommand, MachineMeasurement, SimulatorStatus
+from spm_msgs.msg import (
+    ExcitationCommand,
+    MachineMeasurement,
+    ScenarioEvent,
+    SimulatorStatus,
+    SystemSnapshot,
+)
 
 from spm_runtime.auth import RunKeys, read_key_file
-from spm_runtime.qos import COMMAND_QOS, MEASUREMENT_QOS, STATUS_QOS
-from spm_runtime.wire import command_message
+from spm_runtime.qos import COMMAND_QOS, EVENTS_QOS, MEASUREMENT_QOS, SNAPSHOT_QOS, STATUS_QOS
+from spm_runtime.wire import command_message, tag_measurement
 from spm_sim import interface
 from spm_sim.interface import MachineId
-from spm_sim.measurement import LocalMeasurement
 
 REPLAY_LAG = 40  # steps: far beyond the simulator's replay window
 
 
 class Follower:
-    """Follows /grid/status until the run is over."""
+    """Follows /grid/status until the run is over (not counting the statuses of the run id
+    it publishes itself, if any)."""
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, own_run_id: bytes | None = None) -> None:
         self.done = False
+        self.own_run_id = own_run_id
         node.create_subscription(SimulatorStatus, interface.STATUS, self.on_status, STATUS_QOS)
 
     def on_status(self, msg: SimulatorStatus) -> None:
+        if self.own_run_id is not None and bytes(msg.run_id) == self.own_run_id:
+            return
         self.done = self.done or msg.state in interface.TERMINAL_STATES
 
 
@@ -104,12 +117,7 @@ def attack(node: Node, j: int) -> dict:
 
 def retagged(msg: MachineMeasurement, keys: RunKeys) -> MachineMeasurement:
     """msg as a sample of the run of keys, validly tagged with that run's machine key."""
-    out = copy.deepcopy(msg)
-    out.run_id = list(keys.run_id)
-    out.auth_tag = list(keys.signer(msg.machine_index).sample_tag(
-        msg.machine_index, msg.bus, msg.step, msg.header.stamp.sec, msg.header.stamp.nanosec,
-        [getattr(msg, q) for q in LocalMeasurement.QUANTITIES]))
-    return out
+    return tag_measurement(copy.deepcopy(msg), keys.signer(msg.machine_index))
 
 
 def forge(node: Node, j: int) -> dict:
@@ -168,6 +176,31 @@ def marked(msg: MachineMeasurement) -> MachineMeasurement:
     out = copy.deepcopy(msg)
     out.header.frame_id = "intruder"
     return out
+
+
+def grid(node: Node) -> dict:
+    """Another run's /grid messages, as a second run on the domain would send them: a
+    recorder or launcher that took them would record a foreign snapshot, or end its watch on
+    a foreign final status."""
+    other = RunKeys.fresh().run_id
+    follower = Follower(node, own_run_id=other)
+    pubs = {topic: node.create_publisher(msg_type, topic, qos) for topic, msg_type, qos in (
+        (interface.SNAPSHOT, SystemSnapshot, SNAPSHOT_QOS),
+        (interface.EVENTS, ScenarioEvent, EVENTS_QOS),
+        (interface.STATUS, SimulatorStatus, STATUS_QOS))}
+    snapshot = SystemSnapshot(run_id=list(other), step=7, bus_v=[0.5] * 118)
+    event = ScenarioEvent(run_id=list(other), kind="bus_fault", bus=1, description="foreign")
+    status = SimulatorStatus(run_id=list(other), state=interface.STATE_DONE, step=7,
+                             message="another run's final status")
+    sent = {"messages": 0}
+    give_up = time.monotonic() + 600
+    while rclpy.ok() and not follower.done and time.monotonic() < give_up:
+        rclpy.spin_once(node, timeout_sec=0.02)
+        for topic, msg in ((interface.SNAPSHOT, snapshot), (interface.EVENTS, event),
+                           (interface.STATUS, status)):
+            pubs[topic].publish(msg)
+            sent["messages"] += 1
+    return sent
 
 
 def insider(node: Node, key_file: str, j: int, u: float) -> dict:
@@ -229,6 +262,8 @@ def main() -> None:
     mode, args = sys.argv[1], sys.argv[2:]
     if mode == "attack":
         result = attack(node, int(args[0]))
+    elif mode == "grid":
+        result = grid(node)
     elif mode == "forge":
         result = forge(node, int(args[0]))
     elif mode == "insider":

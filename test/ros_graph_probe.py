@@ -21,6 +21,7 @@ from spm_msgs.msg import ExcitationCommand, MachineMeasurement, SystemSnapshot
 
 from spm_runtime.auth import read_key_file
 from spm_runtime.qos import COMMAND_QOS, MEASUREMENT_QOS, SNAPSHOT_QOS
+from spm_runtime.wire import tag_measurement
 from spm_sim import interface
 from spm_sim.interface import MachineId
 
@@ -65,10 +66,13 @@ def bad_measurement(node: Node, j: int, key_file: str) -> dict:
     node.create_subscription(ExcitationCommand, MachineId(j).command_topic,
                              lambda m: answers.setdefault(m.step, m), COMMAND_QOS)
     pub = node.create_publisher(MachineMeasurement, MachineId(j).measurement_topic, MEASUREMENT_QOS)
-    good = MachineMeasurement(machine_index=j, step=0, run_id=run_id, v_t=1.0, delta_rel=0.3,
-                              omega=0.0, p_e=1.0, q_e=0.2, e_q_prime=1.05, e_fd=1.8)
-    bad = MachineMeasurement(machine_index=j, step=1, run_id=run_id, v_t=float("nan"),
-                             delta_rel=0.3, omega=0.0, p_e=1.0, q_e=0.2, e_q_prime=1.2, e_fd=1.8)
+    signer = read_key_file(key_file).signer(j)  # tagged as the run's simulator tags them
+    good = tag_measurement(MachineMeasurement(
+        machine_index=j, step=0, run_id=run_id, v_t=1.0, delta_rel=0.3, omega=0.0, p_e=1.0,
+        q_e=0.2, e_q_prime=1.05, e_fd=1.8), signer)
+    bad = tag_measurement(MachineMeasurement(
+        machine_index=j, step=1, run_id=run_id, v_t=float("nan"), delta_rel=0.3, omega=0.0,
+        p_e=1.0, q_e=0.2, e_q_prime=1.2, e_fd=1.8), signer)
     deadline = time.monotonic() + 60
     for msg in (good, bad):
         while msg.step not in answers and time.monotonic() < deadline:

@@ -152,6 +152,38 @@ def test_forged_replayed_and_other_runs_samples_are_never_used_and_are_reported(
     assert read_run(out).metadata.layout == MESSAGE_LAYOUT
 
 
+def test_the_recorder_and_the_launcher_ignore_and_count_another_runs_messages(tmp_path):
+    """Another run's /grid/snapshot, /grid/events and /grid/status (a final status among them)
+    on the domain all through a run recorded by the recorder process: the file holds none of
+    them, the run is not cut short by the foreign final status, and both say how many they
+    ignored."""
+    t_end = 2.0
+    out = tmp_path / "recorded.mcap"
+    domain = free_domain_id()
+    intruder = start_intruder(ros_environment(domain, many_participants=True), "grid")
+    try:
+        run = subprocess.run(
+            [sys.executable, "-m", "spm_runtime.launcher", SCENARIO, "--composed", "--t-end",
+             str(t_end), "--recorder", "process", "--output", str(out), "--domain-id",
+             str(domain)], capture_output=True, text=True, timeout=600)
+        sent = finish(intruder)
+    finally:
+        if intruder.poll() is None:
+            intruder.kill()
+            intruder.communicate()
+    assert run.returncode == 0, run.stdout + run.stderr[-3000:]
+    assert "outcome: completed" in run.stdout and "steps 200," in run.stdout
+    assert "/grid/status messages of another run on the domain" in run.stdout
+    assert sent["messages"] > 30, sent
+    run_id = bytes.fromhex(read_run(out).metadata.run_id)
+    for topic in (interface.SNAPSHOT, interface.EVENTS, interface.STATUS):
+        msgs = read_topic(out, topic)
+        assert msgs and all(bytes(m.run_id) == run_id for m in msgs), topic
+    assert [s.step for s in read_topic(out, interface.SNAPSHOT)] == list(range(201))
+    log = (out.with_suffix(".logs") / "recorder.log").read_text()
+    assert "messages of another run (/grid/events " in log, log[-2000:]
+
+
 def test_two_runs_forced_onto_one_domain_do_not_touch_each_other(tmp_path):
     """Two runs on the same ROS domain (each its own run id and keys): each one's controllers
     ignore the other's samples, each simulator refuses the other's commands; both runs are the
