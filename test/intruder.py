@@ -50,6 +50,9 @@ from spm_sim import interface
 from spm_sim.interface import MachineId
 
 REPLAY_LAG = 40  # steps: far beyond the simulator's replay window
+# another run's /grid messages, as often as a run sends them at a real-time factor of a few: a
+# flood would be another test (it displaces the genuine statuses in the launcher's reader)
+GRID_EVERY_S = 0.02
 
 
 class Follower:
@@ -194,8 +197,12 @@ def grid(node: Node) -> dict:
                              message="another run's final status")
     sent = {"messages": 0}
     give_up = time.monotonic() + 600
+    next_send = time.monotonic()
     while rclpy.ok() and not follower.done and time.monotonic() < give_up:
-        rclpy.spin_once(node, timeout_sec=0.02)
+        rclpy.spin_once(node, timeout_sec=GRID_EVERY_S)
+        if time.monotonic() < next_send:  # the run's statuses wake it up far more often
+            continue
+        next_send += GRID_EVERY_S
         for topic, msg in ((interface.SNAPSHOT, snapshot), (interface.EVENTS, event),
                            (interface.STATUS, status)):
             pubs[topic].publish(msg)
