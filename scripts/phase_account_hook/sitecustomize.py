@@ -52,10 +52,12 @@ def _timed(owner: type, name: str, phase: str, counts_steps: bool = False) -> No
 
 def _simulator() -> None:
     from spm_runtime.simulator_node import SimulatorNode
+    from spm_runtime.wire import MeasurementEncoder
     from spm_sim.simulator import Simulator
 
     _timed_all([
         (SimulatorNode, "publish_sample", "simulator: publish the samples"),  # counts steps
+        (MeasurementEncoder, "encode", "simulator: sample images, tags included"),
         (SimulatorNode, "collect_commands", "simulator: collect the commands"),
         (SimulatorNode, "publish_snapshot", "simulator: snapshot"),
         (SimulatorNode, "publish_reports", "simulator: reports"),
@@ -75,6 +77,7 @@ def _controller() -> None:
 
     from aec_node.base import LocalController
     from spm_runtime.controller_node import ControllerNode
+    from spm_runtime.sample_gate import SampleGate
     from spm_runtime.spin import TakeLoop
     from spm_runtime.wire import CommandEncoder, MeasurementDecoder
 
@@ -83,6 +86,7 @@ def _controller() -> None:
         # with --controller-loop waitset only: the default answers in the DDS thread
         (TakeLoop, "spin_once", "controller: loop pass (all below)"),
         (MeasurementDecoder, "decode", "controller: decode"),
+        (SampleGate, "refusal", "controller: sample check (run id, tag)"),
         (LocalController, "update", "controller: update"),
         (CommandEncoder, "encode", "controller: command bytes"),
         (Publisher, "publish", "controller: publish (command, status)"),
