@@ -12,35 +12,61 @@
                                         machine J; until the run is done
   python intruder.py samples KEY J      send machine J's controller a sample of another run,
                                         then one of the run of KEY; print which were answered
+  python intruder.py forge J            follow machine J's samples and, at every step k it
+                                        sees, publish on J's measurement topic: a sample of
+                                        another run (validly tagged with that run's key), the
+                                        genuine sample with v_t changed (a bad tag), a sample of
+                                        its own with the right run id and a made-up tag, and
+                                        the genuine sample it recorded 40 steps earlier (a
+                                        replay); prints what it sent when the run is done
+
+  python intruder.py grid               publish, every 20 ms until the run is done, another
+                                        run's /grid/snapshot, /grid/events and /grid/status (a
+                                        final one: state DONE) on the domain; prints how many
 
 Prints "ready" on stderr once its node exists.
 """
 
+import copy
 import json
+import secrets
 import sys
 import time
 
 import rclpy
 from rclpy.node import Node
-from spm_msgs.msg import ExcitationCommand, MachineMeasurement, SimulatorStatus
+from spm_msgs.msg import (
+    ExcitationCommand,
+    MachineMeasurement,
+    ScenarioEvent,
+    SimulatorStatus,
+    SystemSnapshot,
+)
 
 from spm_runtime.auth import RunKeys, read_key_file
-from spm_runtime.qos import COMMAND_QOS, MEASUREMENT_QOS, STATUS_QOS
-from spm_runtime.wire import command_message
+from spm_runtime.qos import COMMAND_QOS, EVENTS_QOS, MEASUREMENT_QOS, SNAPSHOT_QOS, STATUS_QOS
+from spm_runtime.wire import command_message, tag_measurement
 from spm_sim import interface
 from spm_sim.interface import MachineId
 
 REPLAY_LAG = 40  # steps: far beyond the simulator's replay window
+# another run's /grid messages, as often as a run sends them at a real-time factor of a few: a
+# flood would be another test (it displaces the genuine statuses in the launcher's reader)
+GRID_EVERY_S = 0.02
 
 
 class Follower:
-    """Follows /grid/status until the run is over."""
+    """Follows /grid/status until the run is over (not counting the statuses of the run id
+    it publishes itself, if any)."""
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, own_run_id: bytes | None = None) -> None:
         self.done = False
+        self.own_run_id = own_run_id
         node.create_subscription(SimulatorStatus, interface.STATUS, self.on_status, STATUS_QOS)
 
     def on_status(self, msg: SimulatorStatus) -> None:
+        if self.own_run_id is not None and bytes(msg.run_id) == self.own_run_id:
+            return
         self.done = self.done or msg.state in interface.TERMINAL_STATES
 
 
@@ -92,6 +118,98 @@ def attack(node: Node, j: int) -> dict:
     return sent
 
 
+def retagged(msg: MachineMeasurement, keys: RunKeys) -> MachineMeasurement:
+    """msg as a sample of the run of keys, validly tagged with that run's machine key."""
+    return tag_measurement(copy.deepcopy(msg), keys.signer(msg.machine_index))
+
+
+def forge(node: Node, j: int) -> dict:
+    """One forged sample per genuine one it sees, the four kinds in turn: a controller's
+    reader keeps only the newest sample, so a burst would hide all but its last."""
+    machine = MachineId(j)
+    follower = Follower(node)
+    pub = node.create_publisher(MachineMeasurement, machine.measurement_topic, MEASUREMENT_QOS)
+    seen: list[MachineMeasurement] = []
+    genuine: dict[int, MachineMeasurement] = {}
+    node.create_subscription(MachineMeasurement, machine.measurement_topic, seen.append,
+                             MEASUREMENT_QOS)
+    other_run = RunKeys.fresh()
+    kinds = ("other_run", "bad_tag", "made_up_tag", "replayed")
+    sent = dict.fromkeys(kinds, 0) | {"steps_seen": 0}
+    last_step, turn = -1, 0
+    give_up = time.monotonic() + 600
+    while rclpy.ok() and not follower.done and time.monotonic() < give_up:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        # its own samples come back too: only the simulator's count
+        fresh = [m for m in seen if m.step > last_step and m.header.frame_id != "intruder"]
+        seen.clear()
+        for m in fresh:
+            last_step = m.step
+            genuine.setdefault(m.step, m)
+            sent["steps_seen"] += 1
+            old = genuine.get(m.step - REPLAY_LAG)
+            kind = kinds[turn % len(kinds)]
+            turn += 1
+            if kind == "replayed" and old is None:
+                kind = "bad_tag"
+            pub.publish(forged_sample(kind, m, old, other_run))
+            sent[kind] += 1
+    return sent
+
+
+def forged_sample(kind: str, m: MachineMeasurement, old: MachineMeasurement | None,
+                  other_run: RunKeys) -> MachineMeasurement:
+    """A forged sample of this kind, made from the genuine sample m of its step."""
+    if kind == "replayed":
+        return old  # exactly as the simulator sent it, 40 steps before
+    out = marked(m)
+    if kind == "other_run":
+        out.v_t = 0.5
+        return retagged(out, other_run)  # validly tagged, for the other run
+    if kind == "bad_tag":
+        out.v_t = 0.5  # the genuine tag over other values
+        return out
+    out.omega, out.auth_tag = 3.0, list(secrets.token_bytes(32))  # right run id, made-up tag
+    return out
+
+
+def marked(msg: MachineMeasurement) -> MachineMeasurement:
+    """A copy marked (its frame id, which no tag covers) so that the intruder tells its own
+    samples from the simulator's when they come back."""
+    out = copy.deepcopy(msg)
+    out.header.frame_id = "intruder"
+    return out
+
+
+def grid(node: Node) -> dict:
+    """Another run's /grid messages, as a second run on the domain would send them: a
+    recorder or launcher that took them would record a foreign snapshot, or end its watch on
+    a foreign final status."""
+    other = RunKeys.fresh().run_id
+    follower = Follower(node, own_run_id=other)
+    pubs = {topic: node.create_publisher(msg_type, topic, qos) for topic, msg_type, qos in (
+        (interface.SNAPSHOT, SystemSnapshot, SNAPSHOT_QOS),
+        (interface.EVENTS, ScenarioEvent, EVENTS_QOS),
+        (interface.STATUS, SimulatorStatus, STATUS_QOS))}
+    snapshot = SystemSnapshot(run_id=list(other), step=7, bus_v=[0.5] * 118)
+    event = ScenarioEvent(run_id=list(other), kind="bus_fault", bus=1, description="foreign")
+    status = SimulatorStatus(run_id=list(other), state=interface.STATE_DONE, step=7,
+                             message="another run's final status")
+    sent = {"messages": 0}
+    give_up = time.monotonic() + 600
+    next_send = time.monotonic()
+    while rclpy.ok() and not follower.done and time.monotonic() < give_up:
+        rclpy.spin_once(node, timeout_sec=GRID_EVERY_S)
+        if time.monotonic() < next_send:  # the run's statuses wake it up far more often
+            continue
+        next_send += GRID_EVERY_S
+        for topic, msg in ((interface.SNAPSHOT, snapshot), (interface.EVENTS, event),
+                           (interface.STATUS, status)):
+            pubs[topic].publish(msg)
+            sent["messages"] += 1
+    return sent
+
+
 def insider(node: Node, key_file: str, j: int, u: float) -> dict:
     """Answers every machine with the run's key (the plant must still clamp u)."""
     keys = read_key_file(key_file)
@@ -128,8 +246,9 @@ def samples(node: Node, key_file: str, j: int) -> dict:
     pub = node.create_publisher(MachineMeasurement, machine.measurement_topic, MEASUREMENT_QOS)
     values = dict(machine_index=j, v_t=1.0, delta_rel=0.3, omega=0.0, p_e=1.0, q_e=0.2,
                   e_q_prime=1.05, e_fd=1.8)
-    foreign = MachineMeasurement(step=0, run_id=list(RunKeys.fresh().run_id), **values)
-    own = MachineMeasurement(step=1, run_id=list(keys.run_id), **values)
+    # each validly tagged for its own run (the simulator of the run of KEY would send own)
+    foreign = retagged(MachineMeasurement(step=0, **values), RunKeys.fresh())
+    own = retagged(MachineMeasurement(step=1, **values), keys)
     deadline = time.monotonic() + 60
     while 1 not in answers and time.monotonic() < deadline:
         pub.publish(foreign)
@@ -150,6 +269,10 @@ def main() -> None:
     mode, args = sys.argv[1], sys.argv[2:]
     if mode == "attack":
         result = attack(node, int(args[0]))
+    elif mode == "grid":
+        result = grid(node)
+    elif mode == "forge":
+        result = forge(node, int(args[0]))
     elif mode == "insider":
         result = insider(node, args[0], int(args[1]), float(args[2]))
     else:
