@@ -68,6 +68,7 @@ from spm_runtime.exit_codes import (
     outcome_text,
 )
 from spm_runtime.links import check_scenario_links
+from spm_runtime.live import DEFAULT_HOST, DEFAULT_PORT, LiveAddress, address_problem
 from spm_runtime.processes import (
     DISCOVERY_PROCESS,
     ChildDeaths,
@@ -114,6 +115,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "independent observer), or nobody (none)")
     p.add_argument("--no-record", action="store_true", help="run without recording "
                    "(--recorder none)")
+    p.add_argument("--live", type=int, nargs="?", const=DEFAULT_PORT, default=None,
+                   metavar="PORT",
+                   help=f"serve the run live over Foxglove's WebSocket protocol on PORT "
+                        f"(default {DEFAULT_PORT}; docs/live-view.md): the recording's "
+                        "messages, from the process that records")
+    p.add_argument("--live-host", default=None, metavar="HOST",
+                   help=f"the address --live listens on (default {DEFAULT_HOST}, loopback "
+                        "only; 0.0.0.0 for every interface)")
     p.add_argument("--composed", action="store_true",
                    help="the simulator and all controllers as nodes of one process "
                    "(fast batch runs)")
@@ -216,6 +225,7 @@ class RunPlan:
     respawn: bool = False  # restart controllers that die during the run
     composed_transport: str = "direct"  # spm_runtime.routes.TRANSPORTS
     discovery: str = "server"  # DISCOVERY_MODES, or "profile" (--dds-profile, a deployment's)
+    live: LiveAddress | None = None  # served live (spm_runtime.live) by the recording process
 
     @property
     def lean_controllers(self) -> bool:
@@ -243,6 +253,7 @@ def check_options(args: argparse.Namespace) -> None:
         raise ValueError(f"--output must name an .mcap file, got {args.output}")
     if args.no_record and args.recorder not in (None, "none"):
         raise ValueError(f"--no-record contradicts --recorder {args.recorder}")
+    check_live(args)
     if args.respawn and args.composed:
         raise ValueError("--respawn restarts controller processes: not with --composed")
     if not 0.0 <= args.drop_fraction < 1.0:
@@ -256,6 +267,20 @@ def check_options(args: argparse.Namespace) -> None:
         raise ValueError(f"--params {args.params}: no such parameters file")
     if args.key_file is not None:
         run_key_file(args.key_file)  # KeyFileError (a ValueError): missing, malformed, open
+
+
+def check_live(args: argparse.Namespace) -> None:
+    """--live serves the recording's messages: it needs a recording and a port it can bind."""
+    if args.live is None:
+        if args.live_host is not None:
+            raise ValueError("--live-host is the address of --live: give --live too")
+        return
+    if args.no_record or args.recorder == "none":
+        raise ValueError("--live serves the recording's messages: not with --no-record or "
+                         "--recorder none")
+    problem = address_problem(LiveAddress(args.live_host or DEFAULT_HOST, args.live))
+    if problem:
+        raise ValueError(f"--live: {problem}")
 
 
 def make_plan(args: argparse.Namespace) -> RunPlan:
@@ -324,7 +349,9 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
                    deployment, deployment.simulator if deployment else "", links_json,
                    key_file=args.key_file, respawn=args.respawn,
                    composed_transport=args.composed_transport,
-                   discovery=discovery_mode(args))
+                   discovery=discovery_mode(args),
+                   live=None if args.live is None else LiveAddress(
+                       args.live_host or DEFAULT_HOST, args.live))
 
 
 def discovery_mode(args: argparse.Namespace) -> str:
@@ -440,6 +467,7 @@ def simulator_params(plan: RunPlan) -> list[str]:
     args += ros_param("status_subscribers", 2 if recorder_process else 1)
     if plan.recorder == "inprocess":
         args += ros_param("record", str(plan.output)) + metadata_params(plan)
+        args += live_params(plan)
     else:  # the plant's input limits (metadata_params has it too)
         args += ros_param("parameters_file", str(plan.params_file))
     args += lockstep_params(plan) + ros_param("loop", plan.simulator_loop)
@@ -458,11 +486,18 @@ def metadata_params(plan: RunPlan) -> list[str]:
     return [*args, "-p", f"run_overrides:={json.dumps(json.dumps(plan.sim_overrides))}"]
 
 
+def live_params(plan: RunPlan) -> list[str]:
+    """The recording process's live server (spm_runtime.live), when the run is served."""
+    if plan.live is None:
+        return []
+    return ros_param("live_port", plan.live.port) + ros_param("live_host", plan.live.host)
+
+
 def recorder_args(plan: RunPlan) -> list[str]:
     args = ["--ros-args", *ros_param("output", str(plan.output))]
     args += ros_param("scenario", str(plan.scenario.source))
     args += ros_param("n_machines", len(plan.kinds))
-    return args + metadata_params(plan)
+    return args + metadata_params(plan) + live_params(plan)
 
 
 class Progress:
@@ -753,6 +788,9 @@ def launch(plan: RunPlan) -> int:
                      len(procs.procs), plan.domain_id, plan.log_dir)
             if plan.discovery == "server":
                 LOG.info("to watch it: spm_aec observe %d -- ros2 topic list", plan.domain_id)
+            if plan.live is not None:
+                LOG.info("live: open %s in Foxglove (layout config/foxglove/layout.json)",
+                         plan.live.url)
             code = watch(procs, watcher, progress, stop, deaths)
     finally:
         if stop.requested:

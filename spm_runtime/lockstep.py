@@ -16,6 +16,7 @@ import numpy as np
 from aec_node.kinds import settings_schema
 from aec_node.settings import settings_for_node
 from spm_runtime.auth import CommandSigner, RunKeys
+from spm_runtime.live import LiveFeed
 from spm_runtime.mcap_format import McapRunWriter, RunChannel
 from spm_sim import interface
 from spm_sim.interface import MachineId
@@ -304,8 +305,9 @@ class RunRecording:
     A killed simulator loses the held messages with the chunk being filled; a closed one
     writes them."""
 
-    def __init__(self, path: Path, metadata: dict[str, str], n_machines: int) -> None:
-        self.writer = McapRunWriter(path, metadata)
+    def __init__(self, path: Path, metadata: dict[str, str], n_machines: int,
+                 live: LiveFeed | None = None) -> None:
+        self.writer = McapRunWriter(path, metadata, live)
         self.channels = {spec.topic: self.writer.add_channel(spec.topic, spec.type_name)
                          for spec in interface.run_topics(n_machines)}
         machines = interface.MachineId.all(n_machines)  # the hot path's channels, by position

@@ -34,6 +34,7 @@ import foxglove
 from foxglove import Channel, Context, Schema
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
+from spm_runtime.live import LiveFeed
 from spm_sim.paths import software_version
 
 _LOG = logging.getLogger(__name__)
@@ -235,9 +236,11 @@ class McapRunWriter:
     (docs/design.md, "Recording"). Zstd-compressed chunks of CHUNK_BYTES; a writer killed
     mid-run leaves every complete chunk readable (the one being filled is cut short).
     Channels are registered when the recording starts; the file lists those that carried a
-    message."""
+    message. With a live feed (spm_runtime.live), every batch written is offered to it too,
+    while a client subscribes: the clients get the recording's bytes."""
 
-    def __init__(self, path: Path, metadata: dict[str, str]) -> None:
+    def __init__(self, path: Path, metadata: dict[str, str], live: LiveFeed | None = None
+                 ) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self._context = Context()  # this file's channels only (the SDK's default is global)
@@ -249,19 +252,25 @@ class McapRunWriter:
         self._schemas: dict[str, Schema] = {}
         self._closed = False
         self.messages = 0
+        self.live = live
 
     def add_channel(self, topic: str, type_name: str) -> RunChannel:
         if type_name not in self._schemas:
             self._schemas[type_name] = Schema(name=schema_name(type_name), encoding="ros2msg",
                                               data=ros2msg_schema(type_name).encode())
-        return Channel(topic, message_encoding="cdr", schema=self._schemas[type_name],
-                       context=self._context)
+        channel = Channel(topic, message_encoding="cdr", schema=self._schemas[type_name],
+                          context=self._context)
+        if self.live is not None:  # keyed by the object: the writer keeps its channels
+            self.live.add_channel(id(channel), topic, self._schemas[type_name])
+        return channel
 
     def write(self, channel: RunChannel, data: bytes, log_time_ns: int) -> None:
         # the SDK's channel without its Python wrapper (which checks for JSON and str on every
         # call, 0.6 µs); publish time = log time, sequence numbers per channel
         channel.base.log(data, log_time_ns)
         self.messages += 1
+        if self.live is not None and self.live.active:
+            self.live.offer((id(channel),), (data,), (log_time_ns,))
 
     def write_all(self, channels: Sequence[RunChannel], data: Sequence[bytes],
                   log_times_ns: Sequence[int]) -> None:
@@ -269,6 +278,8 @@ class McapRunWriter:
         for channel, message, log_time_ns in zip(channels, data, log_times_ns, strict=True):
             channel.base.log(message, log_time_ns)
         self.messages += len(data)
+        if self.live is not None and self.live.active:  # one look per batch when nobody is
+            self.live.offer([id(c) for c in channels], data, log_times_ns)
 
     def attach(self, name: str, data: bytes, media_type: str = "text/csv") -> None:
         """A file kept with the recording (an MCAP attachment; readers of messages skip it)."""
@@ -281,3 +292,5 @@ class McapRunWriter:
             return
         self._closed = True
         self._writer.close()
+        if self.live is not None:
+            self.live.close()

@@ -29,6 +29,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 
+from spm_runtime.live import DEFAULT_HOST, OFF, start_feed
 from spm_runtime.mcap_format import McapRunWriter, RunChannel, run_metadata
 from spm_runtime.qos import STATUS_QOS, profile
 from spm_runtime.spin import StopRequest, make_executor
@@ -87,7 +88,9 @@ class RecorderNode(Node):
         scenario = load_scenario(scenario_ref)
         n_machines = n_override or self._machine_count(scenario)
         metadata = run_metadata(scenario.name, scenario.source, kind, params_file, overrides)
-        self.writer = McapRunWriter(Path(output), metadata)
+        live = start_feed(str(self.declare_parameter("live_host", DEFAULT_HOST).value),
+                          int(self.declare_parameter("live_port", OFF).value))
+        self.writer = McapRunWriter(Path(output), metadata, live)
         self.last_message = time.monotonic()
         self.subscriptions_by_topic = {}
         for spec in interface.run_topics(n_machines):
@@ -125,6 +128,8 @@ class RecorderNode(Node):
         self.writer.close()
         self.get_logger().info(
             f"closed {self.writer.path}: {self.writer.messages} messages")
+        if self.writer.live is not None:
+            self.get_logger().info(self.writer.live.summary())
 
 
 DRAIN_QUIET_S = 0.5  # on a stop request, record until nothing came for this long

@@ -54,6 +54,7 @@ from spm_runtime.exit_codes import (
     EXIT_OK,
 )
 from spm_runtime.links import run_links
+from spm_runtime.live import DEFAULT_HOST, OFF, start_feed
 from spm_runtime.lockstep import (
     Admission,
     CommandBoard,
@@ -195,7 +196,9 @@ class SimulatorNode(Node):
             f"h={scenario.h:g} s, dt_control={scenario.dt_control:g} s, t_end={scenario.t_end:g} s,"
             f" mode={self.mode}, wire {self.wire}, {loop_kind} loop; "
             f"{describe(scenario.measurement)}; run {self.keys.run_label}"
-            + (f", recording to {self.recording.writer.path}" if self.recording else ""))
+            + (f", recording to {self.recording.writer.path}" if self.recording else "")
+            + (f", live at {self.recording.writer.live.address.url}"
+               if self.recording and self.recording.writer.live else ""))
 
     # --- set-up ----------------------------------------------------------------------------
     def _choice(self, name: str, default: str, options: tuple[str, ...]) -> str:
@@ -216,10 +219,15 @@ class SimulatorNode(Node):
         kind = self.controller_kind
         params_file = self.params_file
         overrides = str(self.declare_parameter("run_overrides", "{}").value)
+        # served live (spm_runtime.live): the recording's messages, so only with one
+        live_port = int(self.declare_parameter("live_port", OFF).value)
+        live_host = str(self.declare_parameter("live_host", DEFAULT_HOST).value)
         if not output:
+            if live_port != OFF:
+                raise ValueError("live_port serves the recording's messages: set record too")
             return None
         metadata = run_metadata(scenario.name, scenario.source, kind, params_file, overrides)
-        return RunRecording(Path(output), metadata, self.m)
+        return RunRecording(Path(output), metadata, self.m, start_feed(live_host, live_port))
 
     def _create_interfaces(self) -> None:
         raw = self.wire == "bytes"
@@ -631,6 +639,8 @@ class SimulatorNode(Node):
             self.recording.close()
             self.get_logger().info(f"closed {self.recording.writer.path}: "
                                    f"{self.recording.writer.messages} messages")
+            if self.recording.writer.live is not None:
+                self.get_logger().info(self.recording.writer.live.summary())
             self.recording = None
 
     def summary(self) -> str:
