@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import socket
 import threading
+import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -36,7 +37,10 @@ DEFAULT_HOST = "127.0.0.1"  # loopback unless the user says otherwise (--live-ho
 SERVER_NAME = "spm_aec"
 QUEUE_MESSAGES = 20_000  # about 170 lockstep steps of every topic: 1.7 s of simulated time
 BACKLOG_MESSAGES = 4096  # the SDK's outbox per client
+FORWARD_CHUNK = 32  # messages logged between two pauses of the forwarder (about 0.1 ms)
+PAUSE_S = 1e-5  # a real sleep (with the kernel's timer slack, ~60 µs): the GIL changes hands
 DRAIN_S = 2.0  # on close, what is queued still goes out for this long
+STOP_S = 3.0  # on close, how long the server may take to close its clients' connections
 OFF = -1  # the nodes' live_port parameter when the run is not served
 
 
@@ -86,7 +90,7 @@ def start_feed(host: str, port: int) -> LiveFeed | None:
                          ) from exc
 
 
-class _Subscriptions(ServerListener):
+class Subscriptions(ServerListener):
     """The server's subscribe and unsubscribe callbacks (the SDK calls them from its own
     threads, and on_unsubscribe for every subscription of a client that goes away)."""
 
@@ -95,17 +99,22 @@ class _Subscriptions(ServerListener):
         self._live: set[tuple[int, int]] = set()  # (client id, channel id)
         self.clients: set[int] = set()  # every client that subscribed, for the summary
         self.count = 0
+        self.channels: frozenset[int] = frozenset()  # the server's channel ids someone reads
+
+    def _changed(self) -> None:
+        self.count = len(self._live)
+        self.channels = frozenset(channel for _, channel in self._live)
 
     def on_subscribe(self, client, channel) -> None:
         with self._lock:
             self._live.add((client.id, channel.id))
             self.clients.add(client.id)
-            self.count = len(self._live)
+            self._changed()
 
     def on_unsubscribe(self, client, channel) -> None:
         with self._lock:
             self._live.discard((client.id, channel.id))
-            self.count = len(self._live)
+            self._changed()
 
 
 Batch = tuple[Sequence[int], Sequence[bytes], Sequence[int]]  # channel keys, bytes, log times
@@ -146,20 +155,20 @@ class BoundedBatches:
 class LiveFeed:
     """A Foxglove WebSocket server serving a run's messages (see the module's text)."""
 
-    def __init__(self, address: LiveAddress, listener: ServerListener | None = None,
+    def __init__(self, address: LiveAddress, listener: Subscriptions | None = None,
                  playback_time_range: tuple[int, int] | None = None,
                  queue_messages: int = QUEUE_MESSAGES) -> None:
+        """listener: the server's callbacks (a player's answers playback requests too);
+        playback_time_range: a recording's first and last log times, for a player."""
         self.address = address
         self._context = Context()  # the server's channels only (the SDK's default is global)
-        self._subscriptions = _Subscriptions()
+        self._subscriptions = listener or Subscriptions()
         self.server = foxglove.start_server(
             name=SERVER_NAME, host=address.host, port=address.port, context=self._context,
-            server_listener=listener or self._subscriptions,
-            playback_time_range=playback_time_range, message_backlog_size=BACKLOG_MESSAGES)
-        if listener is not None:  # a player's listener forwards the subscription callbacks
-            self._subscriptions = getattr(listener, "subscriptions", self._subscriptions)
-        self._channels: dict[int, Channel] = {}  # the writer's channel id -> the server's
-        self._by_topic: dict[str, Channel] = {}
+            server_listener=self._subscriptions, playback_time_range=playback_time_range,
+            message_backlog_size=BACKLOG_MESSAGES)
+        # the writer's channel key -> the server's channel and its id
+        self._channels: dict[int, tuple[Channel, int]] = {}
         self._queue = BoundedBatches(queue_messages)
         self._wake = threading.Condition()
         self._closing = False
@@ -180,12 +189,15 @@ class LiveFeed:
     def add_channel(self, key: int, topic: str, schema: Schema) -> Channel:
         """The server's channel of a recorded topic (key: the writer's channel id)."""
         channel = Channel(topic, message_encoding="cdr", schema=schema, context=self._context)
-        self._channels[key] = channel
-        self._by_topic[topic] = channel
+        self._channels[key] = (channel, channel.id())
         return channel
 
-    def channel(self, topic: str) -> Channel:
-        return self._by_topic[topic]
+    def log(self, key: int, data: bytes, log_time_ns: int) -> None:
+        """Log one message now, from the caller's thread (a player: no lockstep to keep)."""
+        channel, channel_id = self._channels[key]
+        if channel_id in self._subscriptions.channels:
+            channel.base.log(data, log_time_ns)
+            self.forwarded += 1
 
     def offer(self, keys: Sequence[int], data: Sequence[bytes], log_times_ns: Sequence[int]
               ) -> None:
@@ -211,11 +223,25 @@ class LiveFeed:
                 batch = self._queue.take()
             if batch is None:
                 return
-            keys, data, times = batch
-            channels = self._channels
-            for key, message, log_time_ns in zip(keys, data, times, strict=True):
-                channels[key].base.log(message, log_time_ns)
-            self.forwarded += len(data)
+            self._forward_batch(*batch)
+
+    def _forward_batch(self, keys: Sequence[int], data: Sequence[bytes],
+                       times: Sequence[int]) -> None:
+        """Log a batch to the server's channels that someone reads, FORWARD_CHUNK messages at
+        a time with a pause between: the SDK's log holds the GIL (about 4 µs a message to a
+        subscribed client), and a thread that holds it without a pause makes the lockstep's
+        thread wait up to the interpreter's switch interval (5 ms) each time it comes back
+        from a wait (the run went at 100 steps/s, 2 waits a step)."""
+        channels, read = self._channels, self._subscriptions.channels
+        for start in range(0, len(data), FORWARD_CHUNK):
+            stop = start + FORWARD_CHUNK
+            for key, message, log_time_ns in zip(keys[start:stop], data[start:stop],
+                                                 times[start:stop], strict=True):
+                channel, channel_id = channels[key]
+                if channel_id in read:
+                    channel.base.log(message, log_time_ns)
+                    self.forwarded += 1
+            time.sleep(PAUSE_S)
 
     def summary(self) -> str:
         return (f"live at {self.address.url}: {self.clients} client(s), {self.forwarded} "
@@ -227,5 +253,13 @@ class LiveFeed:
             self._closing = True
             self._wake.notify()
         self._thread.join(drain_s)
-        self.server.stop()
+        # The SDK's stop waits for every client's connection to close, and a client that
+        # reads nothing never lets it (its socket full, the close frame cannot go): seen
+        # holding a finished run's simulator for good. So it waits STOP_S at most; the
+        # server's tasks then end with the process (the SDK's runtime is dropped at exit).
+        stopping = threading.Thread(target=self.server.stop, name="live-stop", daemon=True)
+        stopping.start()
+        stopping.join(STOP_S)
+        if stopping.is_alive():
+            _LOG.warning("live: a client did not close its connection within %g s", STOP_S)
         _LOG.info(self.summary())

@@ -16,6 +16,12 @@ default tolerance is 1e-12.
 
 Exit status: 0 every machine reproduced its commands, 1 some did not (or did not answer),
 2 unusable input (file, options).
+
+    spm_aec replay RUN.mcap --live [PORT] [--speed F] [--once]
+
+plays the recording back instead, every message at its recorded pace times F, through the
+live server of `spm_aec run --live` (spm_runtime.playback; docs/live-view.md): no
+controllers, a run to watch and scrub through in Foxglove.
 """
 
 from __future__ import annotations
@@ -48,7 +54,9 @@ from spm_runtime import launcher
 from spm_runtime.auth import RunKeys, run_key_file, write_key_file, write_machine_key_files
 from spm_runtime.dds import free_domain_id, ros_environment
 from spm_runtime.launcher import RunPlan, controller_args, controller_process
+from spm_runtime.live import DEFAULT_HOST, DEFAULT_PORT
 from spm_runtime.mcap_format import METADATA_KEYS, METADATA_NAME, OPTIONAL_METADATA_KEYS
+from spm_runtime.playback import PlaybackError, serve_recording
 from spm_runtime.processes import ProcessSet
 from spm_runtime.qos import CLOCK_QOS, COMMAND_QOS, MEASUREMENT_QOS
 from spm_runtime.spin import make_executor
@@ -244,6 +252,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID (default: a random one not in use on this host)")
     p.add_argument("--log-dir", type=Path, default=None,
                    help="controllers' logs (default: RUN.replay_logs next to the run)")
+    live = p.add_argument_group("playback", "the recording played to Foxglove instead "
+                                "(docs/live-view.md): no controllers are started")
+    live.add_argument("--live", type=int, nargs="?", const=DEFAULT_PORT, default=None,
+                      metavar="PORT", help=f"serve the recording on PORT (default "
+                                           f"{DEFAULT_PORT}) over Foxglove's WebSocket protocol")
+    live.add_argument("--live-host", default=DEFAULT_HOST, metavar="HOST",
+                      help=f"the address it listens on (default {DEFAULT_HOST})")
+    live.add_argument("--speed", type=float, default=1.0, metavar="F",
+                      help="F times the recorded pace (default 1)")
+    live.add_argument("--once", action="store_true",
+                      help="end when the recording has played to its end (default: serve "
+                           "until Ctrl-C, a seek plays it again)")
     return p
 
 
@@ -491,8 +511,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         LOG.error("--tolerance must be >= 0")
         return 2
     try:
+        if args.live is not None:
+            return serve_recording(args)
         return run_replay(args)
-    except InputError as exc:
+    except (InputError, PlaybackError) as exc:
         LOG.error("%s", exc)
         return 2
     except KeyboardInterrupt:

@@ -46,6 +46,7 @@ class FoxgloveClient:
 
     url: str
     timeout_s: float = 30.0
+    keepalive: bool = True  # websockets' pings; a client that reads nothing must turn them off
     server_info: dict = field(default_factory=dict)
     channels: dict[str, AdvertisedChannel] = field(default_factory=dict)
     _socket: ClientConnection | None = None
@@ -54,7 +55,9 @@ class FoxgloveClient:
 
     def open(self) -> FoxgloveClient:
         self._connecting = connect(self.url, subprotocols=[SUBPROTOCOL],
-                                   open_timeout=self.timeout_s, max_size=None)
+                                   open_timeout=self.timeout_s, max_size=None,
+                                   ping_interval=20 if self.keepalive else None,
+                                   close_timeout=2)
         self._socket = self._connecting.__enter__()  # websockets' context manager, held open
         return self
 

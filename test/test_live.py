@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from foxglove_client import FoxgloveClient
+from mcap.reader import make_reader
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
@@ -66,25 +67,27 @@ def decoder(client: FoxgloveClient, topic: str):
     return DecoderFactory().decoder_for("cdr", schema)
 
 
-def test_a_client_gets_the_recordings_values_and_leaving_mid_run_disturbs_nothing(tmp_path):
-    """The client subscribes to the snapshot and machine 7's command during the start-up,
-    takes a part of the run and leaves while it runs. What it decoded equals the recording's
-    messages of the same steps; the run completes every step as the in-process closed loop
-    gives it (1e-9), with no missed deadline."""
-    t_end = 6.0
+T_END = 6.0
+TOPICS = [interface.SNAPSHOT, MACHINE.command_topic]
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory):
+    """A short run with --live, a client subscribed to the snapshot and machine 7's command
+    during the start-up, taking a part of the run and leaving while it runs: the recording,
+    what the client decoded, the launcher's output."""
     port = free_port()
-    out = tmp_path / "live.mcap"
+    out = tmp_path_factory.mktemp("live") / "live.mcap"
     run = subprocess.Popen(
         [sys.executable, "-m", "spm_runtime.launcher", SCENARIO, "--composed", "--t-end",
-         str(t_end), "--output", str(out), "--live", str(port)],
+         str(T_END), "--output", str(out), "--live", str(port)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    topics = [interface.SNAPSHOT, MACHINE.command_topic]
-    got: dict[str, list] = {topic: [] for topic in topics}
+    got: dict[str, list] = {topic: [] for topic in TOPICS}
     try:
         client = connect(LiveAddress("127.0.0.1", port).url, run)
-        client.wait_for_channels(topics)
-        decode = {topic: decoder(client, topic) for topic in topics}
-        client.subscribe(topics)
+        client.wait_for_channels(TOPICS)
+        decode = {topic: decoder(client, topic) for topic in TOPICS}
+        client.subscribe(TOPICS)
         while min(len(v) for v in got.values()) < 150:
             received = client.receive()
             assert received is not None, "the server sent nothing for 30 s"
@@ -96,6 +99,13 @@ def test_a_client_gets_the_recordings_values_and_leaving_mid_run_disturbs_nothin
             run.kill()
             run.communicate()
     assert run.returncode == 0, stdout + stderr[-3000:]
+    return out, got, stdout
+
+
+def test_a_client_gets_the_recordings_values_and_leaving_mid_run_disturbs_nothing(live_run):
+    """What the client decoded equals the recording's messages of the same steps; the run
+    completes every step as the in-process closed loop gives it (1e-9), none missed."""
+    out, got, stdout = live_run
     assert "outcome: completed" in stdout
     snapshots = read_topic(out, interface.SNAPSHOT)
     final_step = snapshots[-1].step
@@ -116,11 +126,51 @@ def test_a_client_gets_the_recordings_values_and_leaving_mid_run_disturbs_nothin
     # not disturbed: every step, none missed, the closed loop's numbers
     assert [s.step for s in snapshots] == list(range(final_step + 1))
     assert read_topic(out, interface.STATUS)[-1].missed_deadlines == 0
-    reference = run_closed_loop(load_scenario(SCENARIO).with_horizon(t_end), PARAMS,
+    reference = run_closed_loop(load_scenario(SCENARIO).with_horizon(T_END), PARAMS,
                                 kinds=["aec"] * N_MACHINES)
     for name in ("u", "omega", "bus_v"):
         np.testing.assert_allclose(np.array([getattr(s, name) for s in snapshots]),
                                    getattr(reference, name), rtol=0, atol=1e-9, err_msg=name)
+
+
+def test_replay_live_plays_the_recording_back_as_recorded(live_run, tmp_path):
+    """`spm_aec replay RUN --live --once`: a client gets every snapshot and status of the
+    recording, its bytes and log times, in order, under the file's schema; then it ends."""
+    out = live_run[0]
+    port = free_port()
+    topics = [interface.SNAPSHOT, interface.STATUS]
+    player = subprocess.Popen(
+        [sys.executable, "-m", "spm_runtime.replay", str(out), "--live", str(port), "--once",
+         "--speed", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+    try:
+        client = connect(LiveAddress("127.0.0.1", port).url, player)
+        client.wait_for_channels(topics)
+        assert "playbackControl" in client.server_info["capabilities"]  # the app's scrubber
+        client.subscribe(topics)
+        got = []
+        while (received := client.receive(10)) is not None:
+            got.append((received.topic, received.log_time_ns, received.data))
+        client.close()
+        _, stderr = player.communicate(timeout=120)
+    finally:
+        if player.poll() is None:
+            player.kill()
+            player.communicate()
+    assert player.returncode == 0, stderr[-3000:]
+    with out.open("rb") as fh:
+        reader = make_reader(fh)
+        recorded = [(c.topic, m.log_time, m.data) for s, c, m in reader.iter_messages(
+            topics=topics, log_time_order=True)]
+        schemas = {c.topic: s for s, c, _ in reader.iter_messages(topics=topics)}
+        every = [m.log_time for _, _, m in reader.iter_messages()]
+    assert got == recorded
+    first, last = min(every), max(every)
+    start, end = client.server_info["dataStartTime"], client.server_info["dataEndTime"]
+    assert (start["sec"] * 10**9 + start["nsec"], end["sec"] * 10**9 + end["nsec"]) == (
+        first, last)  # the file's own range: the timeline of the recording opened as a file
+    for topic in topics:
+        assert client.channels[topic].schema.encode() == schemas[topic].data
 
 
 def test_a_full_queue_drops_its_oldest_batches_and_counts_them():

@@ -1,0 +1,152 @@
+#!/usr/bin/env python3
+"""Benchmark of the live view (`spm_aec run --live`): lockstep steps/s with and without it.
+
+Runs scenario S2 (AEC on all 54 machines, composed by default: the run whose simulator does
+the most per second, so any cost of the live feed shows most) through the real launcher in
+four configurations, interleaved (each repetition runs every one once, in a rotated order,
+so that other load on the machine hits them alike), and prints per configuration the median
+of the run's steps/s and of its ratio to the run without --live of the same repetition:
+
+- ``no-live``: the run as it is without the flag (recorded in-process), the peer;
+- ``live, no client``: the server up, nobody connected;
+- ``live, 1 client``: a client of the protocol (test/foxglove_client.py) subscribed to every
+  topic, reading everything as fast as it can;
+- ``live, 1 slow client``: subscribed to every topic, reading nothing (its socket and the
+  server's outbox fill; the run must not slow down).
+
+Also the live feed's own account from the simulator's log: messages forwarded and dropped.
+
+    .venv/bin/python scripts/bench_live.py [--t-end 5] [--repeat 3] [--processes]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "test"))  # the protocol client lives with the tests
+
+from foxglove_client import FoxgloveClient  # noqa: E402
+
+from spm_runtime.live import LiveAddress  # noqa: E402
+from spm_sim import interface  # noqa: E402
+
+CONFIGS = ("no-live", "live, no client", "live, 1 client", "live, 1 slow client")
+FEED_RE = re.compile(r"live at \S+: (\d+) client\(s\), (\d+) messages forwarded, (\d+) dropped")
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+class Client(threading.Thread):
+    """Subscribes to every topic of the run; reads everything (or nothing: slow)."""
+
+    def __init__(self, url: str, run: subprocess.Popen, slow: bool) -> None:
+        super().__init__(daemon=True)
+        self.url, self.proc, self.slow = url, run, slow
+        self.received = 0
+        self.error = ""
+
+    def run(self) -> None:
+        client = None
+        try:
+            while client is None:
+                try:
+                    client = FoxgloveClient(self.url, keepalive=not self.slow).open()
+                except OSError:
+                    if self.proc.poll() is not None:
+                        return
+                    time.sleep(0.1)
+            client.wait_for_channels([interface.SNAPSHOT, interface.STATUS])
+            client.subscribe(sorted(client.channels))
+            while self.proc.poll() is None:
+                if self.slow:
+                    time.sleep(0.1)
+                elif client.receive(1.0) is not None:
+                    self.received += 1
+        except (OSError, TimeoutError) as exc:
+            self.error = str(exc)
+        finally:
+            if client is not None:
+                client.close()
+
+
+def run_once(config: str, args: argparse.Namespace, workdir: Path) -> dict:
+    port = free_port()
+    out = workdir / f"{config.replace(' ', '').replace(',', '_')}_{time.monotonic_ns()}.mcap"
+    stats = out.with_suffix(".json")
+    cmd = [sys.executable, "-m", "spm_runtime.launcher", "s2_fault_bus1", "--t-end",
+           str(args.t_end), "--output", str(out), "--stats-json", str(stats)]
+    cmd += [] if args.processes else ["--composed"]
+    if config != "no-live":
+        cmd += ["--live", str(port)]
+    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           start_new_session=True)
+    client = None
+    if config.startswith("live, 1"):
+        client = Client(LiveAddress("127.0.0.1", port).url, run, slow="slow" in config)
+        client.start()
+    stdout, stderr = run.communicate(timeout=1800)
+    if client is not None:
+        client.join(10)
+    if run.returncode != 0:
+        raise SystemExit(f"{config}: exit {run.returncode}\n{stdout}\n{stderr[-2000:]}")
+    result = json.loads(stats.read_text())
+    feed = FEED_RE.search((out.with_suffix(".logs") / "simulator.log").read_text())
+    result["forwarded"] = int(feed[2]) if feed else 0
+    result["dropped"] = int(feed[3]) if feed else 0
+    result["received"] = client.received if client else 0
+    for path in (out, stats):
+        path.unlink(missing_ok=True)
+    return result
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("--t-end", type=float, default=5.0, help="simulated s per run")
+    parser.add_argument("--repeat", type=int, default=3, help="interleaved repetitions")
+    parser.add_argument("--processes", action="store_true",
+                        help="54 controller processes instead of the composed process")
+    args = parser.parse_args()
+    results: dict[str, list[dict]] = {c: [] for c in CONFIGS}
+    ratios: dict[str, list[float]] = {c: [] for c in CONFIGS}
+    with tempfile.TemporaryDirectory(prefix="bench_live_") as tmp:
+        for rep in range(args.repeat):
+            order = CONFIGS[rep % len(CONFIGS):] + CONFIGS[:rep % len(CONFIGS)]
+            this = {c: run_once(c, args, Path(tmp)) for c in order}
+            for c in CONFIGS:
+                results[c].append(this[c])
+                ratios[c].append(this[c]["steps_per_s"] / this["no-live"]["steps_per_s"])
+            print(f"repetition {rep + 1}/{args.repeat}: " + ", ".join(
+                f"{c} {this[c]['steps_per_s']:.0f}" for c in CONFIGS), flush=True)
+    layout = "54 controller processes" if args.processes else "composed"
+    print(f"\nS2, AEC on 54 machines, {layout}, {args.t_end:g} s simulated, median of "
+          f"{args.repeat} interleaved repetitions")
+    print(f"{'configuration':<22} {'steps/s':>8} {'vs no-live':>10} {'forwarded':>10} "
+          f"{'dropped':>8} {'client got':>10} {'missed':>6}")
+    for c in CONFIGS:
+        rs = results[c]
+        print(f"{c:<22} {statistics.median(r['steps_per_s'] for r in rs):>8.0f} "
+              f"{statistics.median(ratios[c]):>10.2f} "
+              f"{statistics.median(r['forwarded'] for r in rs):>10.0f} "
+              f"{statistics.median(r['dropped'] for r in rs):>8.0f} "
+              f"{statistics.median(r['received'] for r in rs):>10.0f} "
+              f"{max(r['missed_deadlines'] or 0 for r in rs):>6}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
