@@ -5,13 +5,21 @@ Runs scenario S2 (AEC on all 54 machines, composed by default: the run whose sim
 the most per second, so any cost of the live feed shows most) through the real launcher in
 four configurations, interleaved (each repetition runs every one once, in a rotated order,
 so that other load on the machine hits them alike), and prints per configuration the median
-of the run's steps/s and of its ratio to the run without --live of the same repetition:
+of the simulator process's CPU per step (utime + stime of all its threads, the live feed's
+and the SDK's server's among them, between its "running" and "done" log lines:
+scripts/bench_runtime.py's account, robust to other load on the machine, so the primary
+figure), of the run's steps/s, and of each one's ratio to the run without --live of the same
+repetition:
 
 - ``no-live``: the run as it is without the flag (recorded in-process), the peer;
 - ``live, no client``: the server up, nobody connected;
-- ``live, 1 client``: a client of the protocol (test/foxglove_client.py) subscribed to every
-  topic, reading everything as fast as it can;
-- ``live, 1 slow client``: subscribed to every topic, reading nothing (its socket and the
+- ``live, layout client``: a client of the protocol (test/foxglove_client.py) subscribed to
+  what config/foxglove/layout.json shows (/grid/snapshot, /grid/events, /grid/status),
+  reading everything, as the Foxglove app with that layout would;
+- ``live, all-topics client``: subscribed to every topic (116 messages a step), reading
+  everything as fast as it can: the client itself, in Python, takes most of a core of the
+  machine's two, so this one measures the run beside a busy client as much as the feed;
+- ``live, slow client``: subscribed to every topic, reading nothing (its socket and the
   server's outbox fill; the run must not slow down).
 
 Also the live feed's own account from the simulator's log: messages forwarded and dropped.
@@ -36,12 +44,16 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "test"))  # the protocol client lives with the tests
 
+from bench_runtime import cpu_snapshot, wait_for_text  # noqa: E402  (scripts/, beside this)
 from foxglove_client import FoxgloveClient  # noqa: E402
 
+from spm_runtime.dds import free_domain_id  # noqa: E402
 from spm_runtime.live import LiveAddress  # noqa: E402
 from spm_sim import interface  # noqa: E402
 
-CONFIGS = ("no-live", "live, no client", "live, 1 client", "live, 1 slow client")
+CONFIGS = ("no-live", "live, no client", "live, layout client", "live, all-topics client",
+           "live, slow client")
+LAYOUT_TOPICS = [interface.SNAPSHOT, interface.EVENTS, interface.STATUS]
 FEED_RE = re.compile(r"live at \S+: (\d+) client\(s\), (\d+) messages forwarded, (\d+) dropped")
 
 
@@ -52,11 +64,12 @@ def free_port() -> int:
 
 
 class Client(threading.Thread):
-    """Subscribes to every topic of the run; reads everything (or nothing: slow)."""
+    """Subscribes to the layout's topics or every topic of the run; reads everything (or
+    nothing: slow)."""
 
-    def __init__(self, url: str, run: subprocess.Popen, slow: bool) -> None:
+    def __init__(self, url: str, run: subprocess.Popen, slow: bool, every_topic: bool) -> None:
         super().__init__(daemon=True)
-        self.url, self.proc, self.slow = url, run, slow
+        self.url, self.proc, self.slow, self.every_topic = url, run, slow, every_topic
         self.received = 0
         self.error = ""
 
@@ -71,7 +84,8 @@ class Client(threading.Thread):
                         return
                     time.sleep(0.1)
             client.wait_for_channels([interface.SNAPSHOT, interface.STATUS])
-            client.subscribe(sorted(client.channels))
+            client.subscribe(sorted(client.channels) if self.every_topic else
+                             [t for t in LAYOUT_TOPICS if t in client.channels])
             while self.proc.poll() is None:
                 if self.slow:
                     time.sleep(0.1)
@@ -88,23 +102,37 @@ def run_once(config: str, args: argparse.Namespace, workdir: Path) -> dict:
     port = free_port()
     out = workdir / f"{config.replace(' ', '').replace(',', '_')}_{time.monotonic_ns()}.mcap"
     stats = out.with_suffix(".json")
+    domain = free_domain_id()
     cmd = [sys.executable, "-m", "spm_runtime.launcher", "s2_fault_bus1", "--t-end",
-           str(args.t_end), "--output", str(out), "--stats-json", str(stats)]
+           str(args.t_end), "--output", str(out), "--stats-json", str(stats), "--domain-id",
+           str(domain)]
     cmd += [] if args.processes else ["--composed"]
     if config != "no-live":
         cmd += ["--live", str(port)]
     run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            start_new_session=True)
     client = None
-    if config.startswith("live, 1"):
-        client = Client(LiveAddress("127.0.0.1", port).url, run, slow="slow" in config)
+    if config.endswith("client") and config != "live, no client":
+        client = Client(LiveAddress("127.0.0.1", port).url, run, slow="slow" in config,
+                        every_topic="layout" not in config)
         client.start()
+    sim_log = out.with_suffix(".logs") / "simulator.log"
+    before = after = None
+    if wait_for_text(sim_log, "running", run, 900):
+        before = cpu_snapshot(domain, run.pid)
+        if wait_for_text(sim_log, "done:", run, 1800):
+            after = cpu_snapshot(domain, run.pid)
     stdout, stderr = run.communicate(timeout=1800)
     if client is not None:
         client.join(10)
     if run.returncode != 0:
         raise SystemExit(f"{config}: exit {run.returncode}\n{stdout}\n{stderr[-2000:]}")
     result = json.loads(stats.read_text())
+    if before is None or after is None:
+        raise SystemExit(f"{config}: the simulator's log has no running/done lines")
+    sim_cpu = sum(after.processes[pid][1] - before.processes.get(pid, (c, cpu))[1]
+                  for pid, (c, cpu) in after.processes.items() if c == "simulator")
+    result["sim_cpu_ms_per_step"] = 1e3 * sim_cpu / max(1, int(result["steps"]))
     feed = FEED_RE.search((out.with_suffix(".logs") / "simulator.log").read_text())
     result["forwarded"] = int(feed[2]) if feed else 0
     result["dropped"] = int(feed[3]) if feed else 0
@@ -123,6 +151,7 @@ def main() -> int:
     args = parser.parse_args()
     results: dict[str, list[dict]] = {c: [] for c in CONFIGS}
     ratios: dict[str, list[float]] = {c: [] for c in CONFIGS}
+    cpu_ratios: dict[str, list[float]] = {c: [] for c in CONFIGS}
     with tempfile.TemporaryDirectory(prefix="bench_live_") as tmp:
         for rep in range(args.repeat):
             order = CONFIGS[rep % len(CONFIGS):] + CONFIGS[:rep % len(CONFIGS)]
@@ -130,17 +159,22 @@ def main() -> int:
             for c in CONFIGS:
                 results[c].append(this[c])
                 ratios[c].append(this[c]["steps_per_s"] / this["no-live"]["steps_per_s"])
+                cpu_ratios[c].append(this[c]["sim_cpu_ms_per_step"]
+                                     / this["no-live"]["sim_cpu_ms_per_step"])
             print(f"repetition {rep + 1}/{args.repeat}: " + ", ".join(
-                f"{c} {this[c]['steps_per_s']:.0f}" for c in CONFIGS), flush=True)
+                f"{c} {this[c]['steps_per_s']:.0f} steps/s "
+                f"{this[c]['sim_cpu_ms_per_step']:.2f} ms" for c in CONFIGS), flush=True)
     layout = "54 controller processes" if args.processes else "composed"
     print(f"\nS2, AEC on 54 machines, {layout}, {args.t_end:g} s simulated, median of "
           f"{args.repeat} interleaved repetitions")
-    print(f"{'configuration':<22} {'steps/s':>8} {'vs no-live':>10} {'forwarded':>10} "
-          f"{'dropped':>8} {'client got':>10} {'missed':>6}")
+    print(f"{'configuration':<24} {'sim CPU ms/step':>15} {'ratio':>6} {'steps/s':>8} "
+          f"{'ratio':>6} {'forwarded':>10} {'dropped':>8} {'client got':>10} {'missed':>6}")
     for c in CONFIGS:
         rs = results[c]
-        print(f"{c:<22} {statistics.median(r['steps_per_s'] for r in rs):>8.0f} "
-              f"{statistics.median(ratios[c]):>10.2f} "
+        print(f"{c:<24} {statistics.median(r['sim_cpu_ms_per_step'] for r in rs):>15.3f} "
+              f"{statistics.median(cpu_ratios[c]):>6.2f} "
+              f"{statistics.median(r['steps_per_s'] for r in rs):>8.0f} "
+              f"{statistics.median(ratios[c]):>6.2f} "
               f"{statistics.median(r['forwarded'] for r in rs):>10.0f} "
               f"{statistics.median(r['dropped'] for r in rs):>8.0f} "
               f"{statistics.median(r['received'] for r in rs):>10.0f} "

@@ -297,3 +297,51 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     plt.close(fig)
     _LOG.info("wrote %s and its .svg", path)
     return path
+
+
+def _lines(ax: Axes, t: np.ndarray, x: np.ndarray, title: str, y_label: str) -> None:
+    """One line per column of x (as draw_channels draws them), titled like a layout panel."""
+    colors = plt.get_cmap("viridis")(np.linspace(0, 1, max(x.shape[1], 1)))
+    ax.add_collection(LineCollection([np.column_stack([t, x[:, j]]) for j in range(x.shape[1])],
+                                     colors=colors, linewidths=0.6, rasterized=True))
+    ax.autoscale_view()
+    ax.set_xlim(t[0], t[-1])
+    ax.set_title(title, fontsize=9, loc="left")
+    ax.set_ylabel(y_label, fontsize=8)
+    ax.grid(True, lw=0.3)
+
+
+def plot_live_view(run: Trajectory, path: Path) -> Path:
+    """What config/foxglove/layout.json shows of a run, drawn from its recording: the speeds
+    relative to the centre of inertia, V_t, E_fd and u of every machine, the events and the
+    final status (docs/live-view.md)."""
+    weights, _ = machine_inertia(run)
+    finite = np.isfinite(run.omega).all(axis=1)
+    t = run.t[finite]
+    fig = plt.figure(figsize=(11, 5.6))
+    grid = fig.add_gridspec(2, 3, width_ratios=(1, 1, 0.8))
+    panels = [("speeds - COI", coi_relative(run.omega[finite], weights),
+               r"$\omega_j - \omega_{COI}$ (rad/s)"),
+              ("V_t", run.v_t[finite], r"$V_{t_j}$ (pu)"),
+              ("E_fd", run.e_fd[finite], r"$E_{fd_j}$ (pu)"),
+              ("u", run.u[finite], r"$u_j$ (pu)")]
+    for k, (title, x, label) in enumerate(panels):
+        ax = fig.add_subplot(grid[k // 2, k % 2])
+        _lines(ax, t, x, title, label)
+        _mark_events(ax, run)
+        if k >= 2:
+            ax.set_xlabel("t (s)")
+    events = fig.add_subplot(grid[0, 2])
+    events.axis("off")
+    events.set_title("events", fontsize=9, loc="left")
+    rows = [f"{e.t:6.3f} s  {e.kind}" + (f" bus {e.bus}" if e.bus else "") for e in run.events]
+    events.text(0, 1, "\n".join(rows) or "(none)", va="top", family="monospace", fontsize=8)
+    status = fig.add_subplot(grid[1, 2])
+    status.axis("off")
+    status.set_title("status", fontsize=9, loc="left")
+    status.text(0, 1, f"{len(run.t) - 1} steps, t = {run.t[-1]:g} s\n"
+                + textwrap.fill(run.final_message, 44), va="top", family="monospace", fontsize=7)
+    fig.suptitle(f"{scenario_title(run.scenario_name)}, {run.controller_kind}: the live "
+                 "view's panels", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -9,6 +9,10 @@ from each snapshot, with the inertia constants H of the case's machine data as w
 weights spm_analysis.run_measures takes), and publishes them on SCRIPT_TOPIC.
 
     python -m spm_analysis.foxglove_layout [--scenario s2_fault_bus1] > config/foxglove/layout.json
+    python -m spm_analysis.foxglove_layout --picture RUN.mcap --out FILE.png
+
+``--picture`` draws what the layout shows of a recorded run with the project's own plotting
+(spm_analysis.figures.plot_live_view), for where the app is not at hand.
 """
 
 from __future__ import annotations
@@ -17,11 +21,16 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import foxglove.layouts as fl
 
+from spm_analysis.figures import plot_live_view
+from spm_analysis.mcap_reader import RunFileError
+from spm_analysis.runs import read_run
 from spm_sim import interface
 from spm_sim.dynamics import case_machine_data
+from spm_sim.interface import MachineId
 from spm_sim.scenario import load_scenario
 
 SCRIPT_TOPIC = "/studio_script/spm_view"  # the user script's output topic
@@ -57,7 +66,9 @@ export default function script(event: Input<"%(snapshot)s">): View {
 
 
 def _plot(title: str, paths: Sequence[str], y_label: str) -> fl.PlotPanel:
-    series = [fl.PlotSeries(value=path, label=f"{j + 1}") for j, path in enumerate(paths)]
+    """A plot of one series per machine, labelled with its MachineId."""
+    series = [fl.PlotSeries(value=path, label=f"{int(MachineId.from_position(j))}")
+              for j, path in enumerate(paths)]
     return fl.PlotPanel(title=title, config=fl.PlotConfig(
         paths=series, show_legend=False, y_axis_label=y_label, x_axis_val="timestamp"))
 
@@ -104,8 +115,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
                         help="a scenario name or file: the layout of its case's machines")
+    parser.add_argument("--picture", type=Path, default=None, metavar="RUN",
+                        help="draw the layout's panels from this recording instead (--out)")
+    parser.add_argument("--out", type=Path, default=Path("live_view.png"),
+                        help="the picture's PNG (an SVG is written next to it)")
     args = parser.parse_args(argv)
-    sys.stdout.write(layout_json(args.scenario))
+    if args.picture is None:
+        sys.stdout.write(layout_json(args.scenario))
+        return 0
+    try:
+        run = read_run(args.picture)
+    except RunFileError as exc:
+        parser.error(str(exc))
+    print(plot_live_view(run, args.out))
     return 0
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 import logging
 import socket
 import threading
-import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,8 +36,6 @@ DEFAULT_HOST = "127.0.0.1"  # loopback unless the user says otherwise (--live-ho
 SERVER_NAME = "spm_aec"
 QUEUE_MESSAGES = 20_000  # about 170 lockstep steps of every topic: 1.7 s of simulated time
 BACKLOG_MESSAGES = 4096  # the SDK's outbox per client
-FORWARD_CHUNK = 32  # messages logged between two pauses of the forwarder (about 0.1 ms)
-PAUSE_S = 1e-5  # a real sleep (with the kernel's timer slack, ~60 µs): the GIL changes hands
 DRAIN_S = 2.0  # on close, what is queued still goes out for this long
 STOP_S = 3.0  # on close, how long the server may take to close its clients' connections
 OFF = -1  # the nodes' live_port parameter when the run is not served
@@ -227,21 +224,16 @@ class LiveFeed:
 
     def _forward_batch(self, keys: Sequence[int], data: Sequence[bytes],
                        times: Sequence[int]) -> None:
-        """Log a batch to the server's channels that someone reads, FORWARD_CHUNK messages at
-        a time with a pause between: the SDK's log holds the GIL (about 4 µs a message to a
-        subscribed client), and a thread that holds it without a pause makes the lockstep's
-        thread wait up to the interpreter's switch interval (5 ms) each time it comes back
-        from a wait (the run went at 100 steps/s, 2 waits a step)."""
+        """Log a batch to the server's channels that someone reads, and only those: the
+        SDK's log holds the GIL (about 1.5 µs a message to a subscribed client, 0.3 µs to
+        one nobody reads), time the lockstep's thread cannot run, so a client of the
+        layout's three topics costs the forwarder a few messages a step, not 116."""
         channels, read = self._channels, self._subscriptions.channels
-        for start in range(0, len(data), FORWARD_CHUNK):
-            stop = start + FORWARD_CHUNK
-            for key, message, log_time_ns in zip(keys[start:stop], data[start:stop],
-                                                 times[start:stop], strict=True):
-                channel, channel_id = channels[key]
-                if channel_id in read:
-                    channel.base.log(message, log_time_ns)
-                    self.forwarded += 1
-            time.sleep(PAUSE_S)
+        for key, message, log_time_ns in zip(keys, data, times, strict=True):
+            channel, channel_id = channels[key]
+            if channel_id in read:
+                channel.base.log(message, log_time_ns)
+                self.forwarded += 1
 
     def summary(self) -> str:
         return (f"live at {self.address.url}: {self.clients} client(s), {self.forwarded} "

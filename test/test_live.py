@@ -5,6 +5,8 @@ with the recording read by rosbags; the bounded queue between the run and the se
 
 from __future__ import annotations
 
+import json
+import re
 import socket
 import subprocess
 import sys
@@ -20,6 +22,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from aec_node.closed_loop import run_closed_loop
+from spm_analysis.foxglove_layout import SCRIPT_TOPIC, layout_json
 from spm_runtime.live import BoundedBatches, LiveAddress, LiveFeed, address_problem
 from spm_runtime.mcap_format import McapRunWriter
 from spm_sim import interface
@@ -227,3 +230,23 @@ def test_live_options_are_checked(tmp_path, args, says):
                           cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
     assert says in done.stderr
+
+
+def test_the_shipped_layout_is_the_one_the_code_makes():
+    """config/foxglove/layout.json is `python -m spm_analysis.foxglove_layout`'s output, and
+    every series it plots is a field of a served topic or of its own script's output, one
+    per machine."""
+    shipped = (config_dir() / "foxglove" / "layout.json").read_text()
+    assert shipped == layout_json(), "stale: python -m spm_analysis.foxglove_layout > " \
+                                     "config/foxglove/layout.json"
+    document = json.loads(shipped)
+    script = document["userScripts"]["spm_view"]["sourceCode"]
+    assert f'output = "{SCRIPT_TOPIC}"' in script and f'"{interface.SNAPSHOT}"' in script
+    paths = re.findall(r'"value": "([^"]+)"', shipped)
+    fields = {path.rsplit("[", 1)[0] for path in paths}
+    assert fields == {f"{SCRIPT_TOPIC}.omega_coi", f"{SCRIPT_TOPIC}.v_t",
+                      f"{interface.SNAPSHOT}.e_fd", f"{interface.SNAPSHOT}.u"}
+    for field in fields:
+        indices = sorted(int(p.rsplit("[", 1)[1][:-1]) for p in paths if p.startswith(field + "["))
+        assert indices == list(range(N_MACHINES)), field
+    assert f'"topicPath": "{interface.EVENTS}"' in shipped.replace('": "', '": "')
