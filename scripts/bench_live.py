@@ -44,7 +44,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "test"))  # the protocol client lives with the tests
 
-from bench_runtime import cpu_snapshot, wait_for_text  # noqa: E402  (scripts/, beside this)
+from bench_runtime import TICK_S, cpu_snapshot, wait_for_text  # noqa: E402  (scripts/)
 from foxglove_client import FoxgloveClient  # noqa: E402
 
 from spm_runtime.dds import free_domain_id  # noqa: E402
@@ -55,6 +55,27 @@ CONFIGS = ("no-live", "live, no client", "live, layout client", "live, all-topic
            "live, slow client")
 LAYOUT_TOPICS = [interface.SNAPSHOT, interface.EVENTS, interface.STATUS]
 FEED_RE = re.compile(r"live at \S+: (\d+) client\(s\), (\d+) messages forwarded, (\d+) dropped")
+
+
+# the simulator's threads by what they do: the lockstep's (the main thread), the live feed's
+# forwarder, the SDK's server (tokio's workers), the rest (DDS, ...)
+THREADS = (("live-feed", "forwarder"), ("tokio", "server"))
+
+
+def simulator_threads_s(pid: int) -> dict[str, float]:
+    """CPU s of the simulator process's live threads, by THREADS class (main, other)."""
+    out: dict[str, float] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            text = (task / "stat").read_text()
+        except OSError:
+            continue
+        comm = text[text.index("(") + 1:text.rindex(")")]
+        fields = text.rsplit(")", 1)[1].split()
+        cls = "main" if int(task.name) == pid else next(
+            (label for prefix, label in THREADS if comm.startswith(prefix)), "other")
+        out[cls] = out.get(cls, 0.0) + (int(fields[11]) + int(fields[12])) * TICK_S
+    return out
 
 
 def free_port() -> int:
@@ -98,6 +119,10 @@ class Client(threading.Thread):
                 client.close()
 
 
+def simulator_pid(snapshot) -> int:
+    return next(pid for pid, (cls, _) in snapshot.processes.items() if cls == "simulator")
+
+
 def run_once(config: str, args: argparse.Namespace, workdir: Path) -> dict:
     port = free_port()
     out = workdir / f"{config.replace(' ', '').replace(',', '_')}_{time.monotonic_ns()}.mcap"
@@ -118,10 +143,13 @@ def run_once(config: str, args: argparse.Namespace, workdir: Path) -> dict:
         client.start()
     sim_log = out.with_suffix(".logs") / "simulator.log"
     before = after = None
+    threads: list[dict[str, float]] = []
     if wait_for_text(sim_log, "running", run, 900):
         before = cpu_snapshot(domain, run.pid)
+        threads.append(simulator_threads_s(simulator_pid(before)))
         if wait_for_text(sim_log, "done:", run, 1800):
             after = cpu_snapshot(domain, run.pid)
+            threads.append(simulator_threads_s(simulator_pid(after)))
     stdout, stderr = run.communicate(timeout=1800)
     if client is not None:
         client.join(10)
@@ -132,7 +160,11 @@ def run_once(config: str, args: argparse.Namespace, workdir: Path) -> dict:
         raise SystemExit(f"{config}: the simulator's log has no running/done lines")
     sim_cpu = sum(after.processes[pid][1] - before.processes.get(pid, (c, cpu))[1]
                   for pid, (c, cpu) in after.processes.items() if c == "simulator")
-    result["sim_cpu_ms_per_step"] = 1e3 * sim_cpu / max(1, int(result["steps"]))
+    steps = max(1, int(result["steps"]))
+    result["sim_cpu_ms_per_step"] = 1e3 * sim_cpu / steps
+    for cls in ("main", "forwarder", "server"):
+        result[f"{cls}_ms_per_step"] = 1e3 * (threads[1].get(cls, 0.0)
+                                              - threads[0].get(cls, 0.0)) / steps
     feed = FEED_RE.search((out.with_suffix(".logs") / "simulator.log").read_text())
     result["forwarded"] = int(feed[2]) if feed else 0
     result["dropped"] = int(feed[3]) if feed else 0
@@ -167,12 +199,18 @@ def main() -> int:
     layout = "54 controller processes" if args.processes else "composed"
     print(f"\nS2, AEC on 54 machines, {layout}, {args.t_end:g} s simulated, median of "
           f"{args.repeat} interleaved repetitions")
-    print(f"{'configuration':<24} {'sim CPU ms/step':>15} {'ratio':>6} {'steps/s':>8} "
-          f"{'ratio':>6} {'forwarded':>10} {'dropped':>8} {'client got':>10} {'missed':>6}")
+    print("CPU per step of the simulator process, ms: all its threads (ratio to no-live), its "
+          "main thread (the lockstep's), the live feed's forwarder, the SDK's server threads")
+    print(f"{'configuration':<24} {'CPU':>6} {'ratio':>6} {'main':>6} {'fwd':>6} {'server':>6} "
+          f"{'steps/s':>8} {'ratio':>6} {'forwarded':>10} {'dropped':>8} {'client got':>10} "
+          f"{'missed':>6}")
     for c in CONFIGS:
         rs = results[c]
-        print(f"{c:<24} {statistics.median(r['sim_cpu_ms_per_step'] for r in rs):>15.3f} "
+        print(f"{c:<24} {statistics.median(r['sim_cpu_ms_per_step'] for r in rs):>6.2f} "
               f"{statistics.median(cpu_ratios[c]):>6.2f} "
+              f"{statistics.median(r['main_ms_per_step'] for r in rs):>6.2f} "
+              f"{statistics.median(r['forwarder_ms_per_step'] for r in rs):>6.3f} "
+              f"{statistics.median(r['server_ms_per_step'] for r in rs):>6.3f} "
               f"{statistics.median(r['steps_per_s'] for r in rs):>8.0f} "
               f"{statistics.median(ratios[c]):>6.2f} "
               f"{statistics.median(r['forwarded'] for r in rs):>10.0f} "

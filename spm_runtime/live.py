@@ -12,8 +12,8 @@ A slow client never slows the lockstep: ``offer`` only appends the batch to a bo
 (QUEUE_MESSAGES) and wakes a forwarder thread that logs it to the server's channels; a full
 queue drops its oldest batches, counted in :attr:`LiveFeed.dropped`. The SDK's own outbox per
 client is bounded too (BACKLOG_MESSAGES, ``message_backlog_size``): a client whose socket does
-not drain loses its oldest messages there, which the SDK logs (once per 30 s) but does not
-count, and logging into it never blocks (foxglove-sdk, ``send_lossy``).
+not drain loses its oldest messages there, which the SDK does not count, and logging into it
+never blocks (foxglove-sdk, ``send_lossy``).
 """
 
 from __future__ import annotations

@@ -48,13 +48,14 @@ def read_topic(path: Path, topic: str) -> list:
         return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
 
 
-def connect(url: str, proc: subprocess.Popen, timeout_s: float = 120.0) -> FoxgloveClient:
+def connect(url: str, proc: subprocess.Popen, timeout_s: float = 120.0,
+            keepalive: bool = True) -> FoxgloveClient:
     """The client, once the run's server listens (the simulator starts it before its
     handshake)."""
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            return FoxgloveClient(url).open()
+            return FoxgloveClient(url, keepalive=keepalive).open()
         except OSError:
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise
@@ -174,6 +175,35 @@ def test_replay_live_plays_the_recording_back_as_recorded(live_run, tmp_path):
         first, last)  # the file's own range: the timeline of the recording opened as a file
     for topic in topics:
         assert client.channels[topic].schema.encode() == schemas[topic].data
+
+
+def test_a_client_that_reads_nothing_does_not_hold_the_run(tmp_path):
+    """A client subscribed to every topic that never reads (its socket and the server's
+    outbox fill): the run completes, its recording complete, every step in it, and the
+    server is stopped at the end although the client cannot take its close frame."""
+    port = free_port()
+    out = tmp_path / "slow.mcap"
+    run = subprocess.Popen(
+        [sys.executable, "-m", "spm_runtime.launcher", SCENARIO, "--composed", "--t-end", "3",
+         "--output", str(out), "--live", str(port)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        client = connect(LiveAddress("127.0.0.1", port).url, run, keepalive=False)
+        client.wait_for_channels([interface.SNAPSHOT, interface.STATUS])
+        client.subscribe(sorted(client.channels))  # and then reads nothing
+        stdout, stderr = run.communicate(timeout=600)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.communicate()
+    assert run.returncode == 0, stdout + stderr[-3000:]
+    assert "outcome: completed" in stdout
+    snapshots = read_topic(out, interface.SNAPSHOT)
+    assert [s.step for s in snapshots] == list(range(301))
+    log = (out.with_suffix(".logs") / "simulator.log").read_text()
+    assert re.search(r"live at ws://127.0.0.1:\d+: 1 client\(s\), \d+ messages forwarded, "
+                     r"\d+ dropped", log), log[-2000:]
+    client.close()
 
 
 def test_a_full_queue_drops_its_oldest_batches_and_counts_them():
