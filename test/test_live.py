@@ -280,3 +280,17 @@ def test_the_shipped_layout_is_the_one_the_code_makes():
         indices = sorted(int(p.rsplit("[", 1)[1][:-1]) for p in paths if p.startswith(field + "["))
         assert indices == list(range(N_MACHINES)), field
     assert f'"topicPath": "{interface.EVENTS}"' in shipped.replace('": "', '": "')
+
+
+def test_the_layouts_picture_is_drawn_from_a_recording(live_run, tmp_path):
+    """`python -m spm_analysis.foxglove_layout --picture RUN --out FILE` (docs/live-view.md)."""
+    done = subprocess.run([sys.executable, "-m", "spm_analysis.foxglove_layout", "--picture",
+                           str(live_run[0]), "--out", str(tmp_path / "view.png")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (tmp_path / "view.png").stat().st_size > 10_000
+    assert (tmp_path / "view.svg").is_file()
+    missing = subprocess.run([sys.executable, "-m", "spm_analysis.foxglove_layout", "--picture",
+                              str(tmp_path / "none.mcap")], capture_output=True, text=True,
+                             timeout=300)
+    assert missing.returncode == 2 and "no such file" in missing.stderr
