@@ -57,9 +57,10 @@ LAYOUT_TOPICS = [interface.SNAPSHOT, interface.EVENTS, interface.STATUS]
 FEED_RE = re.compile(r"live at \S+: (\d+) client\(s\), (\d+) messages forwarded, (\d+) dropped")
 
 
-# the simulator's threads by what they do: the lockstep's (the main thread), the live feed's
-# forwarder, the SDK's server (tokio's workers), the rest (DDS, ...)
-THREADS = (("live-feed", "forwarder"), ("tokio", "server"))
+# the simulator's threads by what they do: the lockstep's (the main thread), the SDK's server
+# (tokio's workers), the rest (DDS's, the live feed's forwarder: Python 3.11 gives a thread's
+# name to the OS only for the main one)
+THREADS = (("tokio", "server"),)
 
 
 def simulator_threads_s(pid: int) -> dict[str, float]:
@@ -162,7 +163,7 @@ def run_once(config: str, args: argparse.Namespace, workdir: Path) -> dict:
                   for pid, (c, cpu) in after.processes.items() if c == "simulator")
     steps = max(1, int(result["steps"]))
     result["sim_cpu_ms_per_step"] = 1e3 * sim_cpu / steps
-    for cls in ("main", "forwarder", "server"):
+    for cls in ("main", "server", "other"):
         result[f"{cls}_ms_per_step"] = 1e3 * (threads[1].get(cls, 0.0)
                                               - threads[0].get(cls, 0.0)) / steps
     feed = FEED_RE.search((out.with_suffix(".logs") / "simulator.log").read_text())
@@ -200,8 +201,9 @@ def main() -> int:
     print(f"\nS2, AEC on 54 machines, {layout}, {args.t_end:g} s simulated, median of "
           f"{args.repeat} interleaved repetitions")
     print("CPU per step of the simulator process, ms: all its threads (ratio to no-live), its "
-          "main thread (the lockstep's), the live feed's forwarder, the SDK's server threads")
-    print(f"{'configuration':<24} {'CPU':>6} {'ratio':>6} {'main':>6} {'fwd':>6} {'server':>6} "
+          "main thread (the lockstep's), the SDK's server threads, the others (DDS, the "
+          "forwarder)")
+    print(f"{'configuration':<24} {'CPU':>6} {'ratio':>6} {'main':>6} {'server':>6} {'other':>6} "
           f"{'steps/s':>8} {'ratio':>6} {'forwarded':>10} {'dropped':>8} {'client got':>10} "
           f"{'missed':>6}")
     for c in CONFIGS:
@@ -209,8 +211,8 @@ def main() -> int:
         print(f"{c:<24} {statistics.median(r['sim_cpu_ms_per_step'] for r in rs):>6.2f} "
               f"{statistics.median(cpu_ratios[c]):>6.2f} "
               f"{statistics.median(r['main_ms_per_step'] for r in rs):>6.2f} "
-              f"{statistics.median(r['forwarder_ms_per_step'] for r in rs):>6.3f} "
               f"{statistics.median(r['server_ms_per_step'] for r in rs):>6.3f} "
+              f"{statistics.median(r['other_ms_per_step'] for r in rs):>6.3f} "
               f"{statistics.median(r['steps_per_s'] for r in rs):>8.0f} "
               f"{statistics.median(ratios[c]):>6.2f} "
               f"{statistics.median(r['forwarded'] for r in rs):>10.0f} "
