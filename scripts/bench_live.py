@@ -24,7 +24,16 @@ repetition:
 
 Also the live feed's own account from the simulator's log: messages forwarded and dropped.
 
+Whole runs move by tens of percent with other load on the machine, more than any cost of the
+feed, so a second part measures the one place the run touches the feed, in one process: the
+recording's write path (McapRunWriter.write_all of a step's 116 messages in batches of 1044,
+as the simulator writes them), without a feed, with one and no client, with a client of the
+layout's topics and with one of every topic (each client a process of its own, reading),
+interleaved ``--writer-repeat`` times; the time per step is the calling thread's wall time,
+the GIL handed to the forwarder included.
+
     .venv/bin/python scripts/bench_live.py [--t-end 5] [--repeat 3] [--processes]
+        [--writer-repeat 7] [--writer-only]
 """
 
 from __future__ import annotations
@@ -48,7 +57,8 @@ from bench_runtime import TICK_S, cpu_snapshot, wait_for_text  # noqa: E402  (sc
 from foxglove_client import FoxgloveClient  # noqa: E402
 
 from spm_runtime.dds import free_domain_id  # noqa: E402
-from spm_runtime.live import LiveAddress  # noqa: E402
+from spm_runtime.live import LiveAddress, LiveFeed  # noqa: E402
+from spm_runtime.mcap_format import McapRunWriter  # noqa: E402
 from spm_sim import interface  # noqa: E402
 
 CONFIGS = ("no-live", "live, no client", "live, layout client", "live, all-topics client",
@@ -175,13 +185,79 @@ def run_once(config: str, args: argparse.Namespace, workdir: Path) -> dict:
     return result
 
 
+WRITER_CONFIGS = ("no feed", "feed, no client", "feed, layout client", "feed, all-topics client")
+CLIENT_CODE = """
+import sys
+sys.path.insert(0, {test!r})
+from foxglove_client import FoxgloveClient
+client = FoxgloveClient({url!r}).open()
+client.wait_for_channels({wanted!r})
+client.subscribe({wanted!r} if {layout!r} else sorted(client.channels))
+print("subscribed", flush=True)
+while client.receive(3) is not None:
+    pass
+"""
+
+
+def writer_step_us(config: str, workdir: Path, batches: int = 60) -> float:
+    """Wall µs per lockstep step (116 messages) of the recording's write path."""
+    topics = [spec for spec in interface.run_topics(54)][:116]
+    feed = None if config == "no feed" else LiveFeed(LiveAddress("127.0.0.1", free_port()))
+    writer = McapRunWriter(workdir / "writer.mcap", {"scenario_name": "bench"}, feed)
+    channels = [writer.add_channel(t.topic, t.type_name) for t in topics]
+    client = None
+    if config.endswith("client") and config != "feed, no client":
+        wanted = LAYOUT_TOPICS
+        client = subprocess.Popen([sys.executable, "-c", CLIENT_CODE.format(
+            test=str(REPO / "test"), url=feed.address.url, wanted=wanted,
+            layout="layout" in config)], stdout=subprocess.PIPE, text=True)
+        client.stdout.readline()
+        while not feed.active:
+            time.sleep(0.01)
+    per_batch = 1044  # 9 steps of 116 messages
+    chans = [channels[k % len(channels)] for k in range(per_batch)]
+    data = [bytes(200)] * per_batch
+    t0 = time.perf_counter()
+    for b in range(batches):
+        writer.write_all(chans, data, [b * per_batch + k for k in range(per_batch)])
+        time.sleep(0.005)  # the steps between two batches, the GIL free (waits of a step)
+    elapsed = time.perf_counter() - t0 - batches * 0.005
+    writer.close()
+    if client is not None:
+        client.kill()
+        client.wait()
+    return 1e6 * elapsed / (batches * 9)
+
+
+def writer_part(repeat: int) -> None:
+    times: dict[str, list[float]] = {c: [] for c in WRITER_CONFIGS}
+    with tempfile.TemporaryDirectory(prefix="bench_live_writer_") as tmp:
+        for rep in range(repeat):
+            order = WRITER_CONFIGS[rep % 4:] + WRITER_CONFIGS[:rep % 4]
+            for c in order:
+                times[c].append(writer_step_us(c, Path(tmp)))
+    print(f"\nthe recording's write path, µs per step (116 messages), median of {repeat} "
+          "interleaved repetitions (sleeps between batches excluded)")
+    print(f"{'configuration':<26} {'µs/step':>8} {'vs no feed':>10}")
+    base = statistics.median(times["no feed"])
+    for c in WRITER_CONFIGS:
+        med = statistics.median(times[c])
+        print(f"{c:<26} {med:>8.1f} {med - base:>+10.1f}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--t-end", type=float, default=5.0, help="simulated s per run")
     parser.add_argument("--repeat", type=int, default=3, help="interleaved repetitions")
     parser.add_argument("--processes", action="store_true",
                         help="54 controller processes instead of the composed process")
+    parser.add_argument("--writer-repeat", type=int, default=7,
+                        help="interleaved repetitions of the write-path part")
+    parser.add_argument("--writer-only", action="store_true", help="the write-path part only")
     args = parser.parse_args()
+    if args.writer_only:
+        writer_part(args.writer_repeat)
+        return 0
     results: dict[str, list[dict]] = {c: [] for c in CONFIGS}
     ratios: dict[str, list[float]] = {c: [] for c in CONFIGS}
     cpu_ratios: dict[str, list[float]] = {c: [] for c in CONFIGS}
@@ -219,6 +295,7 @@ def main() -> int:
               f"{statistics.median(r['dropped'] for r in rs):>8.0f} "
               f"{statistics.median(r['received'] for r in rs):>10.0f} "
               f"{max(r['missed_deadlines'] or 0 for r in rs):>6}")
+    writer_part(args.writer_repeat)
     return 0
 
 
