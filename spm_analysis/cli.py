@@ -25,7 +25,8 @@ SUBCOMMANDS = {
     "evaluate": ("spm_analysis.evaluate",
                  "the paper's evaluation: S1-S3 x aec/rnc/none runs and docs/evaluation.md"),
     "replay": ("spm_runtime.replay",
-               "replay a recorded run into live controllers, compare their commands"),
+               "replay a recorded run into live controllers, compare their commands; "
+               "or play it back to Foxglove (--live)"),
     "bag": ("spm_analysis.bag", "recorded files: recover a file cut short, info"),
     "screen": ("spm_analysis.screen",
                "contingency screening: every fault/outage x controller kind, CCTs, on Dask"),
