@@ -33,6 +33,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 
 from spm_runtime.auth import parse_run_id
+from spm_runtime.live import DEFAULT_HOST, OFF, start_feed
 from spm_runtime.mcap_format import McapRunWriter, RunChannel, run_metadata
 from spm_runtime.qos import STATUS_QOS, profile
 from spm_runtime.spin import StopRequest, make_executor
@@ -95,7 +96,9 @@ class RecorderNode(Node):
         self.run_filter = RunFilter(parse_run_id(run_id)) if run_id else None
         metadata = run_metadata(scenario.name, scenario.source, kind, params_file, overrides,
                                 run_id)
-        self.writer = McapRunWriter(Path(output), metadata)
+        live = start_feed(str(self.declare_parameter("live_host", DEFAULT_HOST).value),
+                          int(self.declare_parameter("live_port", OFF).value))
+        self.writer = McapRunWriter(Path(output), metadata, live)
         self.last_message = time.monotonic()
         self.subscriptions_by_topic = {}
         for spec in interface.run_topics(n_machines):
@@ -136,6 +139,8 @@ class RecorderNode(Node):
         ignored = "" if self.run_filter is None else f"; {self.run_filter.summary()}"
         self.get_logger().info(
             f"closed {self.writer.path}: {self.writer.messages} messages{ignored}")
+        if self.writer.live is not None:
+            self.get_logger().info(self.writer.live.summary())
 
 
 DRAIN_QUIET_S = 0.5  # on a stop request, record until nothing came for this long
