@@ -250,6 +250,16 @@ def classical_spec(case: Any, machines: Any, events: list[dict], h: float, t_end
     return spec
 
 
+def files_spec(raw: Path, dyr: Path, case: Any, events: list[Any], h: float, t_end: float,
+               machine_model: str = "GENROU", load_model: dict | None = None,
+               **tds_extra: Any) -> dict[str, Any]:
+    """ANDES reads the raw and dyr files itself (andes_oracle.build_from_files): its own
+    parsers and dyr parameter mapping, the product's faults."""
+    return {"raw": str(raw), "dyr": str(dyr), "machines": {"model": machine_model},
+            "pq": pq_config(load_model), "events": oracle_events(case, events),
+            "tds": _tds(h, t_end, **tds_extra)}
+
+
 # GENROU needs sub-transient data that the two-axis model does not have. ASSUMED for the
 # benchmark only (it compares cost, not trajectories): x''_d = x''_q = 0.7 min(x'_d, x'_q),
 # x_l = 0.6 x''_d, T''_d0 = 0.03 s, T''_q0 = 0.05 s (typical magnitudes as in P. Kundur,

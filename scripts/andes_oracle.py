@@ -13,7 +13,13 @@ only user, and it talks to the product through files: the product writes the inp
 its own case and dynamics data (so both tools use exactly the same numbers), this script writes
 the results to an npz.
 
-Input JSON (all powers/impedances per unit on ``base_mva`` unless said otherwise):
+Input JSON, either case files ANDES reads itself:
+  raw, dyr: a PSS/E raw file and its dyr (andes.load(raw, addfile=dyr): ANDES's own parsers
+      and parameter mapping); machines: {model: the dyr's machine model, e.g. GENROU};
+      pq, events (bus_fault / fault_clear only), tds, pflow_tol as below. ANDES's 1e-8 line
+      regularization is subtracted after the per-unit conversion (as
+      scripts/andes_pf_oracle.py does).
+or the product's data (all powers/impedances per unit on ``base_mva`` unless said otherwise):
   base_mva: float;  f_nominal_hz: float (default 60)
   bus, gen, branch: MATPOWER matrices (MATPOWER units: MW, MVAr, degrees), as lists of rows;
       converted with ANDES's own MATPOWER reader ``andes.io.matpower.mpc2system``.
@@ -106,8 +112,34 @@ def _pair_faults(events: list[dict]) -> list[dict]:
     return faults
 
 
+def build_from_files(andes: Any, spec: dict) -> Any:
+    """An ANDES System from a raw and dyr file, read by ANDES itself, with the spec's
+    faults."""
+    ss = andes.load(spec["raw"], addfile=spec["dyr"], setup=False, no_output=True,
+                    default_config=True)
+    if ss is None:
+        raise RuntimeError(f"ANDES could not read {spec['raw']} / {spec['dyr']}")
+    events = spec.get("events", []) or []
+    unsupported = {e["kind"] for e in events} - {"bus_fault", "fault_clear"}
+    if unsupported:
+        raise ValueError(f"events not supported with case files: {sorted(unsupported)}")
+    for k, f in enumerate(_pair_faults(events)):
+        params = {"idx": f"F{k}", "bus": f["bus"], "tf": f["tf"], "rf": f["rf"], "xf": f["xf"]}
+        if f["tc"] is not None:
+            params["tc"] = f["tc"]
+        ss.add("Fault", params)
+    for key, val in (spec.get("pq") or {}).items():
+        setattr(ss.PQ.config, key, val)
+    ss.setup()
+    ss.Line.r.v[:] -= ANDES_LINE_REGULARIZATION
+    ss.Line.x.v[:] -= ANDES_LINE_REGULARIZATION
+    return ss
+
+
 def build_system(andes: Any, spec: dict) -> Any:
     """An ANDES System built from the product's data (not from ANDES's own case files)."""
+    if "raw" in spec:
+        return build_from_files(andes, spec)
     from andes.io.matpower import mpc2system
 
     ss = andes.System(default_config=True, no_output=True)

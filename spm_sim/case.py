@@ -2,8 +2,9 @@
 
 A case is named by a CaseSpec (or a plain string): a directory of CSV tables, a name under
 config/, a MATPOWER ``.m`` file (spm_sim.matpower_file) or a PSS/E ``.raw`` file
-(spm_sim.psse_raw, with an optional ``.dyr`` whose models are only listed and checked for now,
-spm_sim.psse_dyr). docs/cases.md tells the formats, what is ignored and what is refused.
+(spm_sim.psse_raw, with an optional ``.dyr`` whose models are listed and checked here,
+spm_sim.psse_dyr, and simulated with a scenario's ``dynamics: dyr``). docs/cases.md tells the
+formats, what is ignored and what is refused.
 
 A case directory holds
   case.yaml   - name, base_mva, source
@@ -64,7 +65,7 @@ RAW_SUFFIX = ".raw"
 @dataclass(frozen=True)
 class CaseSpec:
     """Where a case is: path = a CSV-table directory, a MATPOWER .m file or a PSS/E .raw
-    file; dyr = the raw case's PSS/E dynamics file (its models checked, not yet simulated);
+    file; dyr = the raw case's PSS/E dynamics file (its models checked here);
     drop_unsupported: leave unsupported records out with a warning instead of refusing."""
 
     path: str

@@ -7,6 +7,13 @@ File layout (see config/case118_dynamics.yaml):
            exciter: DC1C|AC4C|none, exciter_set: name}]
 Values given on a unit override those of its `type`. Reactances in pu and H (MW*s/MVA), D
 (pu/pu) on the unit's `mva` base; time constants in s.
+
+A PSS/E dyr file (a `.dyr` path, with the raw case it goes with) is read instead by
+load_dyr_dynamics: GENROU machines (spm_sim.genrou) and TGOV1 governors (spm_sim.governors),
+their parameters mapped as ANDES's dyr reader maps them (andes/io/psse-dyr.yaml: x''_q =
+x''_d, r_a = the raw generator's ZSORCE R, M = 2H, everything from MBASE to the system
+base). Any other model in the file is refused, naming model, file and line, or (with the
+case's drop_unsupported) left out with a warning listing it.
 """
 
 from __future__ import annotations
@@ -18,8 +25,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from spm_sim.case import Case, CaseSpec, load_case
+from spm_sim.case import Case, CaseSpec, load_case, resolve_case
+from spm_sim.case_io import CaseFileError, Unsupported, settle_unsupported
+from spm_sim.genrou import GenrouParams
+from spm_sim.governors import TGOV1_FIELDS, Tgov1Params
 from spm_sim.paths import config_dir, read_yaml
+from spm_sim.psse_dyr import read_dyr
+from spm_sim.psse_raw import generator_sources
 from spm_sim.units import machine_to_system_impedance, machine_to_system_inertia
 
 MACHINE_KEYS = ("xd", "xq", "xd_p", "xq_p", "Td0_p", "Tq0_p", "H", "D")
@@ -66,6 +78,9 @@ class MachineData:
     exciter_params: list[dict[str, float]]
     unit_type: list[str]
     source: Path | None = None
+    genrou: GenrouParams | None = None  # all machines GENROU (from a dyr file)
+    governor_units: np.ndarray | None = None  # machine indices with a TGOV1, bank order
+    tgov1: Tgov1Params | None = None
 
     def __len__(self) -> int:
         return len(self.bus)
@@ -121,9 +136,13 @@ def _unit_values(path: Path, i: int, unit: dict, types: dict) -> dict:
     return vals
 
 
-def load_dynamics(name: str | Path, case: Case) -> MachineData:
-    """Read a dynamics file for `case` and convert it to the system base."""
+def load_dynamics(name: str | Path, case: Case, drop_unsupported: bool = False
+                  ) -> MachineData:
+    """Read a dynamics file (YAML, or a PSS/E .dyr for a raw case) for `case` and convert it
+    to the system base."""
     path = resolve_dynamics_path(name)
+    if path.suffix.lower() == DYR_SUFFIX:
+        return load_dyr_dynamics(path, case, drop_unsupported)
     try:
         doc = read_yaml(path) or {}
     except yaml.YAMLError as exc:
@@ -197,4 +216,95 @@ def nominal_params(data: MachineData, j: int, machine_model: str) -> MachinePara
 def case_machine_data(case: str | CaseSpec, dynamics: str) -> MachineData:
     """The machine data of a case and dynamics file (cached: every controller of a process
     reads its own row from one load)."""
-    return load_dynamics(dynamics, load_case(case))
+    return load_dynamics(dynamics, load_case(case), resolve_case(case).drop_unsupported)
+
+
+# ----------------------------------------------------------------------- PSS/E dyr files
+DYR_SUFFIX = ".dyr"
+# the dyr record's parameter order (PSS/E; ANDES psse-dyr.yaml)
+GENROU_FIELDS = ("Td10", "Td20", "Tq10", "Tq20", "H", "D", "xd", "xq", "xd1", "xq1", "xd2",
+                 "xl", "S10", "S12")
+SIMULATED = ("GENROU", "TGOV1")
+
+
+def _dyr_numbers(path: Path, rec, names: tuple[str, ...]) -> dict[str, float]:
+    if rec.n_params < len(names):
+        raise CaseFileError(path, rec.line, f"{rec.model} at bus {rec.bus}: {rec.n_params} "
+                            f"parameters, expected {len(names)} ({', '.join(names)})")
+    try:
+        return {n: float(v) for n, v in zip(names, rec.params, strict=False)}
+    except ValueError as exc:
+        raise CaseFileError(path, rec.line, f"{rec.model} at bus {rec.bus}: {exc}") from exc
+
+
+def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) -> MachineData:
+    """GENROU machines and TGOV1 governors of a dyr file for its raw case (module
+    docstring); every online unit needs a GENROU record."""
+    if case.path is None or case.path.suffix.lower() != ".raw":
+        raise DynamicsError(f"{path}: a dyr file's machines go with a PSS/E raw case, not "
+                            f"{case.path}")
+    sources = generator_sources(case.path)
+    row_of = {(s.bus, s.id): k for k, s in enumerate(sources)}
+    machines: dict[int, dict[str, float]] = {}
+    governors: dict[int, dict[str, float]] = {}
+    bad: list[Unsupported] = []
+    for rec in read_dyr(path):
+        model = rec.model.upper()
+        if rec.bus is None or model not in SIMULATED:
+            what = (f"dyr model {rec.model} at bus {rec.bus} id {rec.id}" if rec.bus is not None
+                    else f"dyr record {rec.model} (not a PSS/E model record: no bus number)")
+            bad.append(Unsupported(f"{what} (simulated: {', '.join(SIMULATED)})", path,
+                                   rec.line))
+            continue
+        row = row_of.get((rec.bus, rec.id.strip("'")))
+        if row is None:
+            raise CaseFileError(path, rec.line, f"{model} at bus {rec.bus} id {rec.id}: no "
+                                f"such generator in {case.path}")
+        table = machines if model == "GENROU" else governors
+        if row in table:
+            raise CaseFileError(path, rec.line, f"a second {model} for the unit at bus "
+                                f"{rec.bus} id {rec.id}")
+        fields = GENROU_FIELDS if model == "GENROU" else TGOV1_FIELDS
+        table[row] = _dyr_numbers(path, rec, fields) | {"line": rec.line}
+    settle_unsupported(bad, drop_unsupported, "Use 'case: {raw: FILE, dyr: FILE, "
+                       "drop_unsupported: true}' to run without them.")
+    online = np.flatnonzero(case.gen["GEN_STATUS"] > 0)
+    missing = [int(g) for g in online if int(g) not in machines]
+    if missing:
+        raise DynamicsError(f"{path}: no GENROU record for the unit(s) at bus(es) "
+                            f"{[sources[g].bus for g in missing]}")
+    orphans = sorted(set(governors) - set(machines))
+    if orphans:
+        raise DynamicsError(f"{path}: TGOV1 at line(s) {[governors[g]['line'] for g in orphans]}"
+                            " for a unit without a GENROU")
+    rows = [int(g) for g in online]
+    mva = np.array([sources[g].mbase for g in rows])
+    to_sys = case.base_mva / mva  # impedances; powers scale by its inverse
+
+    def col(key: str) -> np.ndarray:
+        return np.array([machines[g][key] for g in rows])
+
+    gr = GenrouParams(
+        xd=col("xd") * to_sys, xq=col("xq") * to_sys, xd1=col("xd1") * to_sys,
+        xq1=col("xq1") * to_sys, xd2=col("xd2") * to_sys, xl=col("xl") * to_sys,
+        ra=np.array([sources[g].zr for g in rows]) * to_sys,
+        Td10=col("Td10"), Tq10=col("Tq10"), Td20=col("Td20"), Tq20=col("Tq20"),
+        S10=col("S10"), S12=col("S12"), H=col("H") / to_sys, D=col("D") / to_sys)
+    gov_units = np.array([j for j, g in enumerate(rows) if g in governors], dtype=int)
+    tgov1 = None
+    if len(gov_units):
+        gd = [governors[rows[j]] for j in gov_units]
+        k = to_sys[gov_units]
+
+        def gcol(key: str) -> np.ndarray:
+            return np.array([d[key] for d in gd])
+        tgov1 = Tgov1Params(R=gcol("R") * k, T1=gcol("T1"), VMAX=gcol("VMAX") / k,
+                            VMIN=gcol("VMIN") / k, T2=gcol("T2"), T3=gcol("T3"),
+                            Dt=gcol("Dt") / k)
+    m = len(rows)
+    return MachineData(
+        gen_rows=online.copy(), bus=case.gen["GEN_BUS"][online].astype(int), mva=mva,
+        xd=gr.xd, xq=gr.xq, xd_p=gr.xd1, xq_p=gr.xq1, Td0_p=gr.Td10, Tq0_p=gr.Tq10,
+        H=gr.H, D=gr.D, exciter=["none"] * m, exciter_params=[{} for _ in range(m)],
+        unit_type=["GENROU"] * m, source=path, genrou=gr, governor_units=gov_units,
+        tgov1=tgov1)

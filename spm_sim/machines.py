@@ -34,6 +34,7 @@ class MachineInit:
     eq_p: np.ndarray
     efd: np.ndarray
     pm: np.ndarray
+    extra: np.ndarray | None = None  # states after the 4m block (GENROU: ψ_kd, then ψ_kq)
 
 
 @dataclass

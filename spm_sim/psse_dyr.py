@@ -1,12 +1,12 @@
-"""PSS/E dynamics data (``.dyr``): its models listed and checked, not yet simulated.
+"""PSS/E dynamics data (``.dyr``): its records read, its models listed and checked.
 
 A dyr file is a sequence of records ``BUS 'MODEL' ID  p1 p2 ... /`` that may span lines and
-end with '/' (PSS/E POM, "Dynamics Data File"). This step of issue 31 reads each record's bus,
-model name and machine id only: a model that the project is to support (KNOWN) passes; any
-other is an unsupported record (refused naming model, file and line, or left out with a
-warning under drop_unsupported). The simulator still takes its dynamic data from the
-scenario's ``dynamics:`` file; reading the models' parameters (GENROU and the others) is the
-next step.
+end with '/' (PSS/E POM, "Dynamics Data File"). Reading a case checks each record's model: a
+model that the project is to support (KNOWN) passes; any other is an unsupported record
+(refused naming model, file and line, or left out with a warning under drop_unsupported).
+A scenario with ``dynamics: dyr`` simulates the file's models (their parameters read by
+spm_sim.dynamics.load_dyr_dynamics: GENROU and TGOV1 so far, the rest refused there the
+same way); other scenarios take their dynamic data from their ``dynamics:`` file.
 """
 
 from __future__ import annotations
@@ -100,6 +100,7 @@ def check_dyr(path: Path | str, drop_unsupported: bool = False) -> list[str]:
     count = Counter(r.model.upper() for r in records
                     if r.model.upper() in KNOWN and r.bus is not None)
     listing = ", ".join(f"{m} x{c}" for m, c in sorted(count.items()))
-    notes.append(f"dyr {path.name}: {listing or 'no records'} (models checked only; not yet "
-                 "simulated, the scenario's dynamics file is used)")
+    notes.append(f"dyr {path.name}: {listing or 'no records'} (models checked; simulated "
+                 "with the scenario's dynamics: dyr, GENROU and TGOV1 so far, "
+                 "spm_sim.dynamics.load_dyr_dynamics)")
     return notes

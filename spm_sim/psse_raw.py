@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -418,3 +419,32 @@ def _transformers(path: Path, rows: list[tuple[int, str]], buses: dict[int, list
             bus1[5] += b * sbase
             mags.append(name)
     return out, mags
+
+
+@dataclass(frozen=True)
+class GeneratorSource:
+    """A raw generator record's machine data: what dyr models take from it."""
+
+    bus: int
+    id: str
+    mbase: float
+    zr: float  # ZSORCE R, pu on MBASE (GENROU's r_a, as ANDES reads it)
+    zx: float  # ZSORCE X, pu on MBASE (GENCLS's x'_d)
+    line: int
+
+
+def generator_sources(path: Path | str) -> list[GeneratorSource]:
+    """The generator records' machine data, in the order of the case's gen table (records
+    read_raw leaves out, WMOD 3, left out here too)."""
+    path = Path(path)
+    lines = path.read_text(errors="strict").replace("\r\n", "\n").split("\n")
+    header, sec = _sections(path, lines)
+    sbase = _Record(path, 1, header, "case identification").num(1, 100.0, "SBASE")
+    out = []
+    for r in _records(path, "generator", sec["generator"]):
+        if r.int(26, 0, "WMOD") == 3:
+            continue
+        gid = (r.fields[1] or "1").strip().strip("'").strip()
+        out.append(GeneratorSource(r.int(0, name="I"), gid, r.num(8, sbase, "MBASE"),
+                                   r.num(9, 0.0, "ZR"), r.num(10, 1.0, "ZX"), r.line))
+    return out

@@ -5,10 +5,12 @@ Schema (docs/design.md), every error names the file, the key and what is expecte
   case: str | {...}              config/<case>/, a directory of CSV tables, a MATPOWER .m file
                                  or a PSS/E .raw file (relative to the file allowed), or
                                  {raw: FILE, dyr: FILE, drop_unsupported: bool} /
-                                 {matpower: FILE, drop_unsupported: bool} (docs/cases.md;
-                                 the dyr's models are checked, not yet simulated)
-  dynamics: str                  config/<dynamics>.yaml or a file path
-  machine_model: two_axis | classical                      (default two_axis)
+                                 {matpower: FILE, drop_unsupported: bool} (docs/cases.md)
+  dynamics: str                  config/<dynamics>.yaml or a file path; a .dyr file, or
+                                 "dyr" for the case's own dyr: its GENROU machines and TGOV1
+                                 governors (spm_sim.dynamics.load_dyr_dynamics)
+  machine_model: two_axis | classical | genrou   (default two_axis; genrou, the only one
+                                 with a dyr's dynamics, its default there)
   exciter_input: avr_summing | direct_efd | controller_es | none   (spm_sim.spm_model;
                                  default avr_summing)
   load_model: {kind: impedance} | {kind: zip, p_z, p_i, p_p, q_z, q_i, q_p, [v_low]}
@@ -51,7 +53,8 @@ from spm_sim.paths import config_dir
 from spm_sim.sensors import MeasurementConfigError, parse_measurement_config
 from spm_sim.spm_model import EXCITER_INPUTS
 
-MACHINE_MODELS = ("two_axis", "classical")
+MACHINE_MODELS = ("two_axis", "classical", "genrou")
+DYR_DYNAMICS = "dyr"  # dynamics: the scenario's case's own dyr file
 TOP_KEYS = {"name", "case", "dynamics", "machine_model", "exciter_input", "load_model",
             "load_scale", "h",
             "dt_control", "t_end", "controllers", "events", "solver", "runtime", "description",
@@ -247,6 +250,11 @@ def validate_scenario(doc: object, src: Path) -> Scenario:
         raise _err(src, "name", f"expected a string, got {doc['name']!r}")
     case_name = _case(src, doc["case"])
     dyn_name = _resolve(src, doc["dynamics"], "dynamics")
+    if dyn_name == DYR_DYNAMICS:
+        if not isinstance(case_name, CaseSpec) or case_name.dyr is None:
+            raise _err(src, "dynamics", "'dyr' takes the case's dyr file: the case must be "
+                       "{raw: FILE, dyr: FILE}")
+        dyn_name = case_name.dyr
     try:
         case = load_case(case_name)
     except CaseError as exc:
@@ -262,7 +270,11 @@ def validate_scenario(doc: object, src: Path) -> Scenario:
             raise _err(src, key, f"expected one of {list(options)}, got {v!r}")
         return str(v)
 
-    machine_model = choice("machine_model", MACHINE_MODELS, "two_axis")
+    from_dyr = Path(dyn_name).suffix.lower() == ".dyr"
+    machine_model = choice("machine_model", MACHINE_MODELS, "genrou" if from_dyr else "two_axis")
+    if (machine_model == "genrou") != from_dyr:
+        raise _err(src, "machine_model", "genrou goes with a dyr file's dynamics, and a dyr "
+                   f"file's dynamics with genrou (got {machine_model!r} with {dyn_name!r})")
     exciter_input = choice("exciter_input", EXCITER_INPUTS, "avr_summing")
     load_model = _load_model(src, doc.get("load_model", {"kind": "impedance"}))
     load_scale = _number(src, "load_scale", doc.get("load_scale", 1.0))

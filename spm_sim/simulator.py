@@ -52,6 +52,8 @@ from spm_sim.dynamics import (
 )
 from spm_sim.events import Event, apply_event, event_record
 from spm_sim.exciters import field_voltage_limits, make_exciter_bank
+from spm_sim.genrou import GenrouBank
+from spm_sim.governors import Tgov1Bank
 from spm_sim.interface import machine_names
 from spm_sim.loads import LoadModel
 from spm_sim.machines import MachineBank, MachineInit
@@ -60,7 +62,7 @@ from spm_sim.network import NetworkState
 from spm_sim.paths import software_version
 from spm_sim.powerflow import PowerFlowResult, run_power_flow
 from spm_sim.scenario import Scenario, load_scenario
-from spm_sim.spm_model import WITH_EXCITERS, ExciterGroup, SPMModel
+from spm_sim.spm_model import WITH_EXCITERS, ExciterGroup, GovernorGroup, SPMModel
 from spm_sim.trajectory import RunMetadata, Trajectory, TrajectoryRecorder
 
 log = logging.getLogger(__name__)
@@ -125,12 +127,28 @@ def _make_exciter_groups(data, sc: Scenario) -> list[ExciterGroup]:
 
 
 def initial_machines(case: Case, dyn: MachineData, pf: PowerFlowResult, machine_model: str
-                     ) -> tuple[MachineBank, MachineInit]:
+                     ) -> tuple[MachineBank | GenrouBank, MachineInit]:
     """The machines and their initial state at the power flow's operating point."""
     rows = case.bus_rows(dyn.bus)
-    machines = MachineBank(dyn, rows, classical=machine_model == "classical")
     s_gen = pf.pg[dyn.gen_rows] + 1j * pf.qg[dyn.gen_rows]
+    if machine_model == "genrou":
+        if dyn.genrou is None:
+            raise ValueError(f"machine_model genrou needs GENROU data (a dyr file), not "
+                             f"{dyn.source}")
+        bank = GenrouBank(dyn.genrou, rows)
+        d = bank.initialize(pf.v[rows], s_gen)
+        return bank, MachineInit(delta=d["delta"], ed_p=d["ed_p"], eq_p=d["eq_p"],
+                                 efd=d["efd"], pm=d["pm"],
+                                 extra=np.concatenate([d["psi_kd"], d["psi_kq"]]))
+    machines = MachineBank(dyn, rows, classical=machine_model == "classical")
     return machines, machines.initialize(pf.v[rows], s_gen)
+
+
+def _make_governor_groups(dyn: MachineData) -> list[GovernorGroup]:
+    """The units' TGOV1 governors (a dyr file's), one bank."""
+    if dyn.tgov1 is None or dyn.governor_units is None or not len(dyn.governor_units):
+        return []
+    return [GovernorGroup(bank=Tgov1Bank(dyn.tgov1), units=dyn.governor_units.copy())]
 
 
 def scenario_case(case: str | CaseSpec, load_scale: float = 1.0) -> Case:
@@ -162,7 +180,8 @@ class Simulator:
         self.case = scenario_case(sc.case, sc.load_scale)
         for note in self.case.notes:  # what the case reader ignored or approximated
             log.info("case %s: %s", self.case.name, note)
-        self.dyn = load_dynamics(sc.dynamics, self.case)
+        self.dyn = load_dynamics(sc.dynamics, self.case, isinstance(sc.case, CaseSpec)
+                                 and sc.case.drop_unsupported)
         self.pf = run_power_flow(self.case)
         case, pf, dyn = self.case, self.pf, self.dyn
         self.m = len(dyn)
@@ -176,12 +195,18 @@ class Simulator:
         self.net.load_shunt = self.loads.shunt()
         groups = _make_exciter_groups(dyn, sc)
         self.model = SPMModel(self.machines, case.n_bus, self.net.ybus(), self.loads,
-                              sc.exciter_input, init.efd, init.pm, groups)
+                              sc.exciter_input, init.efd, init.pm, groups,
+                              _make_governor_groups(dyn))
         m = self.m
         x = np.zeros(self.model.nx)
         x[:m] = init.delta
         x[2 * m:3 * m] = init.ed_p
         x[3 * m:4 * m] = init.eq_p
+        if init.extra is not None:
+            x[4 * m:4 * m + len(init.extra)] = init.extra
+        for gov in self.model.governors:
+            x[gov.offset: gov.offset + gov.bank.n_states] = gov.bank.initialize(
+                init.pm[gov.units])
         vt0 = pf.vm[bus_rows]
         ifd0 = init.efd  # I_fd = E_fd in steady state (air-gap-line base)
         for grp in self.model.groups:

@@ -271,6 +271,9 @@ def linearize(sim, x: np.ndarray | None = None, y: np.ndarray | None = None,
     """
     t0 = time.perf_counter()
     model = sim.model
+    if model.genrou or model.governors:
+        raise ValueError("small-signal analysis of GENROU machines and governors is not "
+                         "built yet (the two-axis and classical models only)")
     x = np.array(sim.x if x is None else x, dtype=float)
     y = np.array(sim.y if y is None else y, dtype=float)
     nx = model.nx

@@ -1,7 +1,9 @@
 """The structure-preserving DAE: machines + exciters (states x) and the network current
 balance in rectangular coordinates (algebraic y = [V_r; V_i] of every bus).
 
-    x = [δ (m), ω (m), E'_d (m), E'_q (m), exciter states (stacked per bank)]
+    x = [δ (m), ω (m), E'_d (m), E'_q (m), [ψ_kd (m), ψ_kq (m)], exciter states (stacked
+         per bank), governor states (stacked per bank)]
+(ψ_kd, ψ_kq: GENROU's damper fluxes, spm_sim.genrou, present with that machine bank only.)
     g(x, y) = Y V - C I_gen(x, V) + I_load,nonlinear(V) = 0      (2N real equations)
 with Y the lossy Π-model Ybus incl. constant-impedance loads and fault shunts, in real form
 [[G, -B], [B, G]]. Residual and Jacobian are assembled vectorized over machines; the
@@ -23,6 +25,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from spm_sim.exciters import ExciterBank
+from spm_sim.genrou import D_DELTA, D_ED, D_EQ, D_KD, D_KQ, D_VI, D_VR, GenrouBank
+from spm_sim.governors import Tgov1Bank
 from spm_sim.interface import MachineId
 from spm_sim.loads import LoadModel
 from spm_sim.machines import MachineBank, StatorQuantities
@@ -48,12 +52,22 @@ class ExciterGroup:
     offset: int = 0  # first state index in x
 
 
+@dataclass
+class GovernorGroup:
+    """One governor bank (spm_sim.governors) and the machines whose τ_m it gives."""
+
+    bank: Tgov1Bank
+    units: np.ndarray  # machine indices (0-based), in bank order
+    offset: int = 0
+
+
 class SPMModel:
     """Residual f, g and Jacobian of the whole DAE (spm_sim.dae.DAEModel)."""
 
     def __init__(self, machines: MachineBank, n_bus: int, ybus: sp.spmatrix, loads: LoadModel,
                  exciter_input: str, efd0: np.ndarray, pm: np.ndarray,
-                 groups: list[ExciterGroup]):
+                 groups: list[ExciterGroup],
+                 governors: list[GovernorGroup] | None = None):
         if exciter_input not in EXCITER_INPUTS:
             raise ValueError(f"exciter_input '{exciter_input}' not one of {EXCITER_INPUTS}")
         self.mach = machines
@@ -66,10 +80,15 @@ class SPMModel:
         self.pm = pm.copy()
         self.u = np.zeros(m)
         self.groups = groups if exciter_input in WITH_EXCITERS and not machines.classical else []
-        off = 4 * m
+        self.genrou = isinstance(machines, GenrouBank)
+        off = (4 + (machines.n_extra_per_machine if self.genrou else 0)) * m
         for grp in self.groups:
             grp.offset = off
             off += int(grp.bank.n_states)
+        self.governors = list(governors or [])
+        for gov in self.governors:
+            gov.offset = off
+            off += int(gov.bank.n_states)
         self.nx = off
         self.ny = 2 * n_bus
         self.has_bank = np.zeros(m, dtype=bool)
@@ -105,6 +124,12 @@ class SPMModel:
         self._on[j] = 0.0
         m = self.m
         self._frozen[[j, m + j, 2 * m + j, 3 * m + j]] = True
+        if self.genrou:
+            self._frozen[[4 * m + j, 5 * m + j]] = True
+        for gov in self.governors:
+            k = np.flatnonzero(gov.units == j)
+            if len(k):
+                self._frozen[gov.offset + k[0] + np.array([0, gov.bank.n_units])] = True
         for grp in self.groups:
             k = np.flatnonzero(grp.units == j)
             if len(k):
@@ -125,18 +150,39 @@ class SPMModel:
         return y[: self.n_bus][self.bus], y[self.n_bus:][self.bus]
 
     def stator(self, x: np.ndarray, y: np.ndarray) -> StatorQuantities:
-        delta, _, ed, eq = self.split(x)
         vr, vi = self.terminal(y)
-        return self._stator(delta, ed, eq, vr, vi)
+        return self._stator(x, vr, vi)
 
-    def _stator(self, delta, ed, eq, vr, vi) -> StatorQuantities:
-        """The machines' stator quantities, zero current for tripped units."""
-        st = self.mach.stator(delta, ed, eq, vr, vi)
+    def _stator(self, x: np.ndarray, vr, vi, grad: bool = False) -> StatorQuantities:
+        """The machines' stator quantities, zero current for tripped units (GENROU: its
+        GenrouPoint, with the same names)."""
+        delta, _, ed, eq = self.split(x)
+        if self.genrou:
+            m = self.m
+            st = self.mach.point(delta, ed, eq, x[4 * m:5 * m], x[5 * m:6 * m], vr, vi, grad)
+        else:
+            st = self.mach.stator(delta, ed, eq, vr, vi)
         if not self.online.all():
             on = self._on
-            for name in ("i_d", "i_q", "pe", "qe", "ir", "ii"):
-                setattr(st, name, getattr(st, name) * on)
+            for name in ("i_d", "i_q", "pe", "qe", "ir", "ii", "te"):
+                if hasattr(st, name):
+                    setattr(st, name, getattr(st, name) * on)
         return st
+
+    def field_current(self, st, x: np.ndarray) -> np.ndarray:
+        """I_fd on the air-gap-line base (GENROU: X_ad I_fd)."""
+        return st.ifd if self.genrou else self.mach.field_current(st, x[3 * self.m:4 * self.m])
+
+    def mechanical(self, x: np.ndarray) -> np.ndarray:
+        """τ_m (= P_m at synchronous speed) per machine: the governor's where it has one."""
+        if not self.governors:
+            return self.pm
+        pm = self.pm.copy()
+        omega = x[self.m:2 * self.m]
+        for gov in self.governors:
+            sl = slice(gov.offset, gov.offset + gov.bank.n_states)
+            pm[gov.units] = gov.bank.torque(x[sl], omega[gov.units])
+        return pm
 
     def efd(self, x: np.ndarray) -> np.ndarray:
         if self.exciter_input == "none" or self.mach.classical:
@@ -151,17 +197,24 @@ class SPMModel:
     # -- DAE ----------------------------------------------------------------------------
     def residual(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m, nb = self.m, self.n_bus
-        delta, omega, ed, eq = self.split(x)
+        _, omega, ed, eq = self.split(x)
         vr_all, vi_all = y[:nb], y[nb:]
         vr, vi = vr_all[self.bus], vi_all[self.bus]
-        st = self._stator(delta, ed, eq, vr, vi)
+        st = self._stator(x, vr, vi)
         efd = self.efd(x)
         f = np.empty(self.nx)
-        f[:m], f[m:2 * m], f[2 * m:3 * m], f[3 * m:4 * m] = self.mach.derivatives(
-            st, omega, ed, eq, efd, self.pm)
+        if self.genrou:
+            f[:6 * m] = np.concatenate(self.mach.derivatives(
+                st, omega, ed, eq, x[4 * m:5 * m], x[5 * m:6 * m], efd, self.mechanical(x)))
+        else:
+            f[:m], f[m:2 * m], f[2 * m:3 * m], f[3 * m:4 * m] = self.mach.derivatives(
+                st, omega, ed, eq, efd, self.mechanical(x))
+        for gov in self.governors:
+            sl = slice(gov.offset, gov.offset + gov.bank.n_states)
+            f[sl] = gov.bank.derivatives(x[sl], omega[gov.units])
         if self.groups:
             vt = np.sqrt(vr * vr + vi * vi)
-            ifd = self.mach.field_current(st, eq)
+            ifd = self.field_current(st, x)
             for grp in self.groups:
                 sl = slice(grp.offset, grp.offset + grp.bank.n_states)
                 u_ = grp.units
@@ -207,8 +260,12 @@ class SPMModel:
         delta, _, ed, eq = self.split(x)
         vr_all, vi_all = y[:nb], y[nb:]
         vr, vi = vr_all[self.bus], vi_all[self.bus]
-        st = mach.stator(delta, ed, eq, vr, vi)
-        p = mach.partials(st)
+        if self.genrou:
+            st = mach.point(delta, ed, eq, x[4 * m:5 * m], x[5 * m:6 * m], vr, vi, grad=True)
+            p = {}
+        else:
+            st = mach.stator(delta, ed, eq, vr, vi)
+            p = mach.partials(st)
         j = self._arange_m
         i_dl, i_om, i_ed, i_eq = j, j + m, j + 2 * m, j + 3 * m
         c_vr = nx + self.bus
@@ -226,10 +283,15 @@ class SPMModel:
         add(i_dl, i_om, np.ones(m))
         k = mach.k_omega
         add(i_om, i_om, -k * mach.D / OMEGA_S)
-        for col, key in ((i_dl, "pe_delta"), (i_ed, "pe_ed"), (i_eq, "pe_eq"),
-                         (c_vr, "pe_vr"), (c_vi, "pe_vi")):
-            add(i_om, col, -k * p[key])
-        if not mach.classical:
+        if self.genrou:
+            self._genrou_rows(st, add, c_vr, c_vi)
+        else:
+            for col, key in ((i_dl, "pe_delta"), (i_ed, "pe_ed"), (i_eq, "pe_eq"),
+                             (c_vr, "pe_vr"), (c_vi, "pe_vi")):
+                add(i_om, col, -k * p[key])
+        for gov in self.governors:
+            self._governor_rows(gov, x, add)
+        if not mach.classical and not self.genrou:
             a_d = (mach.xq - mach.xqp) / (mach.xqp * mach.tq0)
             add(i_ed, i_ed, -mach.xq / (mach.xqp * mach.tq0))
             for col, key in ((i_dl, "vd_delta"), (c_vr, "vd_vr"), (c_vi, "vd_vi")):
@@ -240,7 +302,7 @@ class SPMModel:
                 add(i_eq, col, a_q * p[key])
         if self.groups:
             vt = np.sqrt(vr * vr + vi * vi)
-            ifd = mach.field_current(st, eq)
+            ifd = self.field_current(st, x)
             for grp in self.groups:
                 bank = grp.bank
                 u_ = grp.units
@@ -259,11 +321,17 @@ class SPMModel:
         r_re = nx + self.bus
         r_im = nx + nb + self.bus
         on = self._on  # a tripped unit injects nothing
-        for col, kr, ki in ((i_dl, "ir_delta", "ii_delta"), (i_ed, "ir_ed", "ii_ed"),
-                            (i_eq, "ir_eq", "ii_eq"), (c_vr, "ir_vr", "ii_vr"),
-                            (c_vi, "ir_vi", "ii_vi")):
-            add(r_re, col, -p[kr] * on)
-            add(r_im, col, -p[ki] * on)
+        if self.genrou:
+            g = st.grad
+            for i_in, col in enumerate(self._genrou_columns(c_vr, c_vi)):
+                add(r_re, col, -g["ir"][i_in] * on)
+                add(r_im, col, -g["ii"][i_in] * on)
+        else:
+            for col, kr, ki in ((i_dl, "ir_delta", "ii_delta"), (i_ed, "ir_ed", "ii_ed"),
+                                (i_eq, "ir_eq", "ii_eq"), (c_vr, "ir_vr", "ii_vr"),
+                                (c_vi, "ir_vi", "ii_vi")):
+                add(r_re, col, -p[kr] * on)
+                add(r_im, col, -p[ki] * on)
         add(self._y_rows, self._y_cols, self._y_vals)
         if self.loads.has_nonlinear:
             b = self.loads.nl_buses
@@ -277,20 +345,57 @@ class SPMModel:
             vals_[self._frozen[np.minimum(rows_, nx - 1)] & (rows_ < nx)] = 0.0
         return rows_, cols_, vals_
 
+    def _genrou_columns(self, c_vr: np.ndarray, c_vi: np.ndarray) -> list[np.ndarray]:
+        """The columns of x and y of GENROU's gradient rows D_DELTA ... D_VI."""
+        j, m = self._arange_m, self.m
+        cols = {D_DELTA: j, D_ED: j + 2 * m, D_EQ: j + 3 * m, D_KD: j + 4 * m,
+                D_KQ: j + 5 * m, D_VR: c_vr, D_VI: c_vi}
+        return [cols[i] for i in range(len(cols))]
+
+    def _genrou_rows(self, st, add, c_vr: np.ndarray, c_vi: np.ndarray) -> None:
+        """Rows of ω, E'_d, E'_q, ψ_kd, ψ_kq of GENROU machines (spm_sim.genrou)."""
+        j, m = self._arange_m, self.m
+        grads = self.mach.state_gradients(st)
+        cols = self._genrou_columns(c_vr, c_vi)
+        for name, row in (("omega", j + m), ("ed", j + 2 * m), ("eq", j + 3 * m),
+                          ("kd", j + 4 * m), ("kq", j + 5 * m)):
+            for i_in, col in enumerate(cols):
+                add(row, col, grads[name][i_in])
+
+    def _governor_rows(self, gov: GovernorGroup, x: np.ndarray, add) -> None:
+        """A governor bank's rows, and its τ_m in the machines' ω rows."""
+        n, m, u_ = gov.bank.n_units, self.m, gov.units
+        i_pv = gov.offset + np.arange(n)
+        i_ll = i_pv + n
+        i_om = m + u_
+        d = gov.bank.jacobian(x[gov.offset: gov.offset + gov.bank.n_states], x[i_om])
+        add(i_pv, i_pv, d["pv_pv"])
+        add(i_pv, i_om, d["pv_omega"])
+        add(i_ll, i_pv, d["ll_pv"])
+        add(i_ll, i_ll, d["ll_ll"])
+        k = self.mach.k_omega[u_]
+        add(i_om, i_pv, k * d["tm_pv"])
+        add(i_om, i_ll, k * d["tm_ll"])
+        add(i_om, i_om, k * d["tm_omega"])
+
     def begin_step(self, x: np.ndarray, y: np.ndarray) -> None:
-        """The exciter banks' non-windup limits at the start of a step (bank.box_limits: the
-        banks stay the one place for their limit logic): lo <= x <= hi per state, ±inf where a
-        state is free. A K_C I_FD-dependent limit is taken at the step's start."""
-        if not self.groups:
+        """The exciter and governor banks' non-windup limits at the start of a step
+        (bank.box_limits: the banks stay the one place for their limit logic): lo <= x <= hi
+        per state, ±inf where a state is free. A K_C I_FD-dependent limit is taken at the
+        step's start."""
+        if not self.groups and not self.governors:
             self._limits = None
             return
-        st = self.stator(x, y)
-        ifd = self.mach.field_current(st, x[3 * self.m:4 * self.m])
         lo = np.full(self.nx, -np.inf)
         hi = np.full(self.nx, np.inf)
+        if self.groups:
+            ifd = self.field_current(self.stator(x, y), x)
         for grp in self.groups:
             sl = slice(grp.offset, grp.offset + grp.bank.n_states)
             lo[sl], hi[sl] = grp.bank.box_limits(ifd[grp.units])
+        for gov in self.governors:
+            sl = slice(gov.offset, gov.offset + gov.bank.n_states)
+            lo[sl], hi[sl] = gov.bank.box_limits()
         lo[self._frozen], hi[self._frozen] = -np.inf, np.inf  # frozen, not limited
         self._limits = (lo, hi)
 
@@ -299,7 +404,7 @@ class SPMModel:
         (-1 lower, +1 upper, 0 free); spm_sim.dae decides whether to hold it there."""
         lim = getattr(self, "_limits", None)
         if lim is None:
-            if not self.groups:
+            if not self.groups and not self.governors:
                 return x, None
             self.begin_step(x, y)
             lim = self._limits
@@ -311,9 +416,8 @@ class SPMModel:
         """Per-machine outputs: P_e, Q_e, V_t, θ_t, E_fd, I_fd."""
         st = self.stator(x, y)
         vr, vi = self.terminal(y)
-        _, _, _, eq = self.split(x)
         return {"pe": st.pe, "qe": st.qe, "vt": np.hypot(vr, vi), "theta": np.arctan2(vi, vr),
-                "efd": self.efd(x), "ifd": self.mach.field_current(st, eq)}
+                "efd": self.efd(x), "ifd": self.field_current(st, x)}
 
 
 def _triplets(mat: sp.spmatrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

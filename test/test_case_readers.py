@@ -121,7 +121,7 @@ def test_case118_from_the_m_file_equals_the_csv_tables(andes_cases):
 def test_shipped_dyr_models_are_listed_and_others_refused(andes_cases):
     npcc = load_case(CaseSpec(str(andes_cases / "npcc/npcc.raw"),
                               str(andes_cases / "npcc/npcc_full.dyr")))
-    assert "GENROU x27" in npcc.notes[-1] and "not yet simulated" in npcc.notes[-1]
+    assert "GENROU x27" in npcc.notes[-1] and "dynamics: dyr" in npcc.notes[-1]
     # ANDES's own "Line 'Toggle' ..." record in its IEEE 14 dyr is not a PSS/E model record
     with pytest.raises(UnsupportedRecordError, match=r"Toggle.*ieee14\.dyr:\d+"):
         load_case(CaseSpec(str(andes_cases / "ieee14/ieee14.raw"),
@@ -190,6 +190,69 @@ def test_kundur_gencls_runs_offline_and_equals_andes(andes_cases, tmp_path):
           f"{d_angle:.1e} deg")
     # the run moves well beyond the tolerances: the comparison means something
     assert np.max(np.abs(omega_pu)) > 1e-3 and np.rad2deg(np.ptp(rel, axis=0)).max() > 10
+    assert d_omega < 1e-5 and d_angle < 0.01
+
+
+# ------------------------------ GENROU and TGOV1 from ANDES's dyr files, against ANDES itself
+def write_dyr_subset(records, models: set[str], path: Path) -> list[str]:
+    """A dyr file of the records of `models` only (the same file for both tools); the models
+    left out, as 'MODEL@bus'."""
+    kept = [r for r in records if r.bus is not None and r.model.upper() in models]
+    path.write_text("".join(f"{r.bus} '{r.model}' {r.id} {' '.join(r.params)} /\n"
+                            for r in kept))
+    return [f"{r.model}@{r.bus}" for r in records if r not in kept]
+
+
+# (case, its dyr, fault bus): IEEE 14's GENROU have saturation (S(1.0) = 0.09), Kundur's not
+GENROU_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4), ("kundur", "kundur_full.dyr", 8))
+
+
+@pytest.mark.parametrize(("name", "dyr_name", "bus"), GENROU_ORACLE_CASES)
+def test_genrou_tgov1_dyr_runs_offline_and_equals_andes(name, dyr_name, bus, andes_cases,
+                                                        tmp_path):
+    """ANDES's raw file and the GENROU and TGOV1 records of its dyr (the exciters,
+    stabilizers and IEEEG1 governors left out: not simulated yet, so E_fd and the IEEEG1
+    units' τ_m stay constant in both tools) with `dynamics: dyr`: a 0.1 s bus fault, 5 s at
+    h = 0.01 s, the implicit trapezoid in both; ANDES reads the same files with its own
+    parsers and dyr mapping (scripts/andes_oracle.build_from_files). docs/cases.md quotes
+    the printed differences (-s)."""
+    andes_env = load_script("andes_env")
+    raw = andes_cases / name / f"{name}.raw"
+    dyr = tmp_path / f"{name}_genrou_tgov1.dyr"
+    left_out = write_dyr_subset(read_dyr(andes_cases / name / dyr_name), {"GENROU", "TGOV1"},
+                                dyr)
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump({
+        "name": f"{name}_genrou_fault{bus}", "case": {"raw": str(raw), "dyr": str(dyr)},
+        "dynamics": "dyr", "exciter_input": "none", "load_model": {"kind": "impedance"},
+        "h": 0.01, "dt_control": 0.01, "t_end": 5.0, "controllers": {"default": "none"},
+        "solver": {"tol": 1e-10},
+        "events": [{"t": 0.5, "kind": "bus_fault", "bus": bus, "r": 0.0, "x": 0.01},
+                   {"t": 0.6, "kind": "fault_clear", "bus": bus}]}))
+    sc = load_scenario(tmp_path / "s.yaml")
+    assert sc.machine_model == "genrou"
+    sim = Simulator(sc)
+    assert sim.initial_mismatch < 1e-10  # ANDES's initialization is a steady state here too
+    run = run_offline(sc)
+    assert run.diverged is None
+    spec = andes_env.files_spec(raw, dyr, sim.case, sc.events, sc.h, sc.t_end,
+                                load_model=sc.load_model, tol=1e-10, max_iter=30, honest=1,
+                                event_eps=1e-7)
+    spec["pflow_tol"] = 1e-12
+    out = andes_env.run_oracle(spec, tmp_path / "andes")
+    assert bool(out["converged"]), out["stderr"][-2000:]
+    order = [int(np.flatnonzero(out["gen_bus"] == b)[0]) for b in sim.dyn.bus]
+    rows = np.array([np.flatnonzero(np.abs(out["t"] - tk) <= 1e-6)[-1] for tk in run.t[1:]])
+    omega_a, delta_a = out["omega"][rows][:, order] - 1.0, out["delta"][rows][:, order]
+    omega_pu = run.omega[1:] / OMEGA_S
+    d_omega = np.max(np.abs(omega_pu - omega_a))
+    rel, rel_a = run.delta[1:] - run.delta[1:, :1], delta_a - delta_a[:, :1]
+    d_angle = np.rad2deg(np.max(np.abs(rel - rel_a)))
+    d_init = np.max(np.abs(out["delta0"][order] - sim.init.delta))
+    print(f"{name} GENROU+TGOV1 ({len(sim.dyn)} machines, {len(sim.dyn.governor_units)} "
+          f"TGOV1; left out {', '.join(left_out)}): max |d omega| {d_omega:.1e} pu, max "
+          f"|d(delta_j - delta_1)| {d_angle:.1e} deg, initial |d delta| {d_init:.1e} rad")
+    assert np.max(np.abs(omega_pu)) > 1e-3 and np.rad2deg(np.ptp(rel, axis=0)).max() > 10
+    assert d_init < 1e-9
     assert d_omega < 1e-5 and d_angle < 0.01
 
 

@@ -1,0 +1,126 @@
+"""GENROU machines and TGOV1 governors from a dyr file (spm_sim.genrou, spm_sim.governors,
+spm_sim.dynamics.load_dyr_dynamics) on a small raw case, no oracle: the Jacobian equals
+central differences of the residual, the initial state is a steady state (with r_a and
+saturation), bad data are refused naming model, file and line. The comparison with ANDES
+is test_case_readers.py::test_genrou_tgov1_dyr_runs_offline_and_equals_andes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+from test_case_readers import write_raw
+
+from spm_sim.case import load_case
+from spm_sim.case_io import CaseFileError, UnsupportedRecordError, UnsupportedRecordWarning
+from spm_sim.dynamics import DynamicsError, load_dynamics
+from spm_sim.genrou import quadratic_saturation
+from spm_sim.scenario import ScenarioError, load_scenario
+from spm_sim.simulator import Simulator
+from spm_sim.simulator import run as run_offline
+
+# Td10 Td20 Tq10 Tq20 H D xd xq xd1 xq1 xd2 xl S10 S12 (PSS/E order); saturated, on 100 MVA
+GENROU = "'GENROU' 1 6.5 0.06 0.2 0.05 4.0 0.5 1.8 1.75 0.6 0.8 0.23 0.15 0.09 0.38 /\n"
+TGOV1 = "'TGOV1' 1 0.05 0.05 1.05 0.3 1.0 2.1 0.1 /\n"
+
+
+def write_case(tmp_path, dyr_text: str, zr: float = 0.003):
+    raw = write_raw(tmp_path)
+    raw.write_text(raw.read_text().replace("100.0, 0,1,", f"100.0, {zr},1,"))
+    dyr = tmp_path / "small.dyr"
+    dyr.write_text(dyr_text)
+    doc = {"name": "small_genrou", "case": {"raw": "small.raw", "dyr": "small.dyr"},
+           "dynamics": "dyr", "exciter_input": "none", "h": 0.01, "dt_control": 0.01,
+           "t_end": 1.0, "solver": {"tol": 1e-10},
+           "events": [{"t": 0.2, "kind": "bus_fault", "bus": 2, "r": 0.0, "x": 0.05},
+                      {"t": 0.3, "kind": "fault_clear", "bus": 2}]}
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
+    return tmp_path / "s.yaml"
+
+
+def full_dyr() -> str:
+    return f"1 {GENROU}3 {GENROU}1 {TGOV1}"
+
+
+def test_quadratic_saturation_through_its_two_points():
+    a, b = quadratic_saturation(np.array([0.09, 0.0]), np.array([0.38, 0.0]))
+    for psi, s in ((1.0, 0.09), (1.2, 0.38)):
+        assert b[0] * (psi - a[0]) ** 2 / psi == pytest.approx(s, rel=1e-12)
+    assert b[1] == 0.0  # S(1.0) = 0: no saturation
+
+
+def test_genrou_initial_state_is_steady_and_the_jacobian_is_exact(tmp_path):
+    sim = Simulator(load_scenario(write_case(tmp_path, full_dyr())))
+    model = sim.model
+    assert model.genrou and len(model.governors) == 1
+    assert model.nx == 6 * 2 + 2  # δ ω E'_d E'_q ψ_kd ψ_kq per machine, TGOV1's two states
+    assert sim.initial_mismatch < 1e-10  # the power flow's tolerance
+    rng = np.random.default_rng(3)
+    x = sim.x + 1e-2 * rng.standard_normal(model.nx)
+    y = sim.y + 1e-2 * rng.standard_normal(model.ny)
+    # saturated at this point (|ψ''| > A): the saturation terms are in the comparison
+    assert np.all(model.stator(x, y).se > 0.0)
+    jac = model.jacobian(x, y).toarray()
+    z = np.concatenate([x, y])
+    num = np.zeros_like(jac)
+    eps = 1e-6
+
+    def res(v):
+        return np.concatenate(model.residual(v[:model.nx], v[model.nx:]))
+    for k in range(len(z)):
+        dz = np.zeros_like(z)
+        dz[k] = eps
+        num[:, k] = (res(z + dz) - res(z - dz)) / (2 * eps)
+    assert np.max(np.abs(jac - num)) < 1e-6 * max(1.0, np.max(np.abs(jac)))
+
+
+def test_genrou_run_keeps_synchronism_and_the_governor_acts(tmp_path):
+    sc = load_scenario(write_case(tmp_path, full_dyr()))
+    run = run_offline(sc)
+    assert run.diverged is None
+    assert np.max(np.abs(run.omega)) > 1e-3  # the fault moves the machines
+    sim = Simulator(sc)
+    for _ in range(60):
+        sim.advance(np.zeros(2))
+    gov = sim.model.governors[0]
+    pv = sim.x[gov.offset]  # the governed unit's valve has moved off its initial setting
+    assert abs(pv - gov.bank.tm0[0]) > 1e-4
+
+
+def test_dyr_dynamics_refuse_what_they_do_not_simulate(tmp_path):
+    path = write_case(tmp_path, full_dyr() + "3 'IEEEX1' 1" + " 1.0" * 16 + " /\n")
+    with pytest.raises(UnsupportedRecordError, match=r"IEEEX1 at bus 3 id 1.*small\.dyr:4"):
+        Simulator(load_scenario(path))
+    doc = yaml.safe_load(path.read_text())
+    doc["case"]["drop_unsupported"] = True
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.warns(UnsupportedRecordWarning, match="IEEEX1"):
+        sim = Simulator(load_scenario(path))
+    assert sim.model.genrou
+    case = load_case(tmp_path / "small.raw")
+    (tmp_path / "small.dyr").write_text(f"1 {GENROU}")
+    with pytest.raises(DynamicsError, match=r"no GENROU record for the unit\(s\) at bus\(es\) "
+                       r"\[3\]"):
+        load_dynamics(tmp_path / "small.dyr", case)
+    (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}2 {TGOV1}")
+    with pytest.raises(CaseFileError, match=r"small\.dyr:3: TGOV1 at bus 2 id 1: no such "
+                       "generator"):
+        load_dynamics(tmp_path / "small.dyr", case)
+    (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 'GENROU' 1 6.5 0.06 /\n")
+    with pytest.raises(CaseFileError, match=r"small\.dyr:2: GENROU at bus 3: 2 parameters, "
+                       "expected 14"):
+        load_dynamics(tmp_path / "small.dyr", case)
+
+
+def test_scenario_dyr_dynamics_go_with_genrou(tmp_path):
+    path = write_case(tmp_path, full_dyr())
+    doc = yaml.safe_load(path.read_text())
+    doc["machine_model"] = "two_axis"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ScenarioError, match="genrou goes with a dyr"):
+        load_scenario(path)
+    doc["machine_model"] = "genrou"
+    doc["case"] = "small.raw"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ScenarioError, match="'dyr' takes the case's dyr file"):
+        load_scenario(path)
