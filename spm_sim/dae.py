@@ -16,7 +16,12 @@ x_{n+1} = clamp(x_n + h/2 (f_n + f_{n+1})): each iterate is projected into the l
 state at a limit is held there (equation x_i = limit, identity row in the iteration matrix)
 while the limiter freezes it (its derivative there is exactly 0: at the limit and pushing
 outward, the exciter banks' "dynamic" rule) or while the unconstrained trapezoid target
-x_n + h/2 (f_n + f_{n+1}) lies beyond the limit. Without this a limited state can have no
+x_n + h/2 (f_n + f_{n+1}) lies beyond the limit. A model may mark states (optional
+attribute limit_by_target, a bool per state) whose derivative it never freezes: those are
+held only while that target, with their unfrozen derivative at the limit, lies beyond the
+limit, and their derivative is 0 while held (ANDES's AntiWindup: at the limit and pushing
+outward, the derivative reset to 0; a state reaching its limit within a step ends inside
+when a trapezoid solution exists there). Without this a limited state can have no
 step solution at all (the derivative jumps at the limit, or the trajectory crosses the limit
 and turns back within the step).
 """
@@ -150,6 +155,7 @@ class TrapezoidalSolver:
         prev = np.inf
         project = getattr(model, "project", None)
         begin = getattr(model, "begin_step", None)
+        by_target = getattr(model, "limit_by_target", None)
         if begin is not None:
             begin(x_n, y_n)
         for _ in range(self.max_iter):
@@ -159,9 +165,14 @@ class TrapezoidalSolver:
             f, g = model.residual(x, y)
             res = np.concatenate([x - 0.5 * h * f - base, g])
             if side is not None:
-                # held: at a limit and frozen there (f = 0), or the target beyond the limit
-                hold = (side != 0) & ((f == 0.0) | (side * res[:nx] < 0.0))
+                # held: at a limit and frozen there (f = 0), or the target beyond the limit;
+                # limit_by_target states (f never frozen): the target beyond it alone, and
+                # their derivative is 0 while held
+                frozen = f == 0.0 if by_target is None else (f == 0.0) & ~by_target
+                hold = (side != 0) & (frozen | (side * res[:nx] < 0.0))
                 res[:nx][hold] = 0.0
+                if by_target is not None:
+                    f[hold & by_target] = 0.0
                 if self._lu is not None and not _same_mask(hold, self._lu_hold):
                     since_factor = 1
                     prev = 0.0  # force a refactor with the new held rows

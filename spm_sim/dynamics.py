@@ -9,11 +9,13 @@ Values given on a unit override those of its `type`. Reactances in pu and H (MW*
 (pu/pu) on the unit's `mva` base; time constants in s.
 
 A PSS/E dyr file (a `.dyr` path, with the raw case it goes with) is read instead by
-load_dyr_dynamics: GENROU machines (spm_sim.genrou) and TGOV1 governors (spm_sim.governors),
-their parameters mapped as ANDES's dyr reader maps them (andes/io/psse-dyr.yaml: x''_q =
-x''_d, r_a = the raw generator's ZSORCE R, M = 2H, everything from MBASE to the system
-base). Any other model in the file is refused, naming model, file and line, or (with the
-case's drop_unsupported) left out with a warning listing it.
+load_dyr_dynamics: GENROU machines (spm_sim.genrou), IEEEX1 and EXDC2 exciters
+(spm_sim.exciters, DC1C banks with ANDES's variations) and TGOV1 governors
+(spm_sim.governors), their parameters mapped as ANDES's dyr reader maps them
+(andes/io/psse-dyr.yaml: x''_q = x''_d, r_a = the raw generator's ZSORCE R, M = 2H,
+everything from MBASE to the system base). Any other model in the file is refused, naming
+model, file and line, or (with the case's drop_unsupported) left out with a warning listing
+it.
 """
 
 from __future__ import annotations
@@ -224,7 +226,11 @@ DYR_SUFFIX = ".dyr"
 # the dyr record's parameter order (PSS/E; ANDES psse-dyr.yaml)
 GENROU_FIELDS = ("Td10", "Td20", "Tq10", "Tq20", "H", "D", "xd", "xq", "xd1", "xq1", "xd2",
                  "xl", "S10", "S12")
-SIMULATED = ("GENROU", "TGOV1")
+# IEEEX1 and EXDC2 records in the DC1C bank's names (their Switch ignored, as ANDES does)
+DC_EXCITER_FIELDS = ("T_R", "K_A", "T_A", "T_B", "T_C", "V_RMAX", "V_RMIN", "K_E", "T_E",
+                     "K_F", "T_F", "Switch", "E_1", "S_E1", "E_2", "S_E2")
+EXCITERS = ("IEEEX1", "EXDC2")
+SIMULATED = ("GENROU", "TGOV1", *EXCITERS)
 
 
 def _dyr_numbers(path: Path, rec, names: tuple[str, ...]) -> dict[str, float]:
@@ -247,6 +253,7 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
     row_of = {(s.bus, s.id): k for k, s in enumerate(sources)}
     machines: dict[int, dict[str, float]] = {}
     governors: dict[int, dict[str, float]] = {}
+    exciters: dict[int, dict[str, float]] = {}
     bad: list[Unsupported] = []
     for rec in read_dyr(path):
         model = rec.model.upper()
@@ -260,12 +267,12 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         if row is None:
             raise CaseFileError(path, rec.line, f"{model} at bus {rec.bus} id {rec.id}: no "
                                 f"such generator in {case.path}")
-        table = machines if model == "GENROU" else governors
+        table, fields = {"GENROU": (machines, GENROU_FIELDS), "TGOV1": (governors, TGOV1_FIELDS)
+                         }.get(model, (exciters, DC_EXCITER_FIELDS))
         if row in table:
-            raise CaseFileError(path, rec.line, f"a second {model} for the unit at bus "
-                                f"{rec.bus} id {rec.id}")
-        fields = GENROU_FIELDS if model == "GENROU" else TGOV1_FIELDS
-        table[row] = _dyr_numbers(path, rec, fields) | {"line": rec.line}
+            raise CaseFileError(path, rec.line, f"a second {table[row]['model']} for the "
+                                f"unit at bus {rec.bus} id {rec.id} ({model})")
+        table[row] = _dyr_numbers(path, rec, fields) | {"line": rec.line, "model": model}
     settle_unsupported(bad, drop_unsupported, "Use 'case: {raw: FILE, dyr: FILE, "
                        "drop_unsupported: true}' to run without them.")
     online = np.flatnonzero(case.gen["GEN_STATUS"] > 0)
@@ -273,10 +280,11 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
     if missing:
         raise DynamicsError(f"{path}: no GENROU record for the unit(s) at bus(es) "
                             f"{[sources[g].bus for g in missing]}")
-    orphans = sorted(set(governors) - set(machines))
+    orphans = sorted((set(governors) | set(exciters)) - set(machines))
     if orphans:
-        raise DynamicsError(f"{path}: TGOV1 at line(s) {[governors[g]['line'] for g in orphans]}"
-                            " for a unit without a GENROU")
+        lines = [(governors.get(g) or exciters[g])["line"] for g in orphans]
+        raise DynamicsError(f"{path}: governor or exciter at line(s) {lines} for a unit "
+                            "without a GENROU")
     rows = [int(g) for g in online]
     mva = np.array([sources[g].mbase for g in rows])
     to_sys = case.base_mva / mva  # impedances; powers scale by its inverse
@@ -302,9 +310,12 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
                             VMIN=gcol("VMIN") / k, T2=gcol("T2"), T3=gcol("T3"),
                             Dt=gcol("Dt") / k)
     m = len(rows)
+    exc = [exciters.get(g) for g in rows]
     return MachineData(
         gen_rows=online.copy(), bus=case.gen["GEN_BUS"][online].astype(int), mva=mva,
         xd=gr.xd, xq=gr.xq, xd_p=gr.xd1, xq_p=gr.xq1, Td0_p=gr.Td10, Tq0_p=gr.Tq10,
-        H=gr.H, D=gr.D, exciter=["none"] * m, exciter_params=[{} for _ in range(m)],
+        H=gr.H, D=gr.D, exciter=[e["model"] if e else "none" for e in exc],
+        exciter_params=[{k: e[k] for k in DC_EXCITER_FIELDS if k != "Switch"} if e else {}
+                        for e in exc],
         unit_type=["GENROU"] * m, source=path, genrou=gr, governor_units=gov_units,
         tgov1=tgov1)

@@ -4,7 +4,9 @@
 Per unit (system base: R scaled by S_b/S_n, V_MAX, V_MIN, D_t by S_n/S_b, as ANDES does;
 ω_dev = ω/ω_s, ω the plant's speed deviation in rad/s):
     P_d = τ_m0 - ω_dev / R                       (ANDES: (P_ref - ω_dev) / R, P_ref = τ_m0 R)
-    T_1 dP_v/dt = P_d - P_v, non-windup P_v in [V_MIN, V_MAX]     (valve, LagAntiWindup)
+    T_1 dP_v/dt = P_d - P_v, non-windup P_v in [V_MIN, V_MAX]     (valve, LagAntiWindup:
+        its derivative never frozen here, the solver holds P_v at a limit by the trapezoid
+        target, spm_sim.dae limit_by_target)
     T_3 dx_LL/dt = P_v - x_LL,  y_LL = (T_2/T_3)(P_v - x_LL) + x_LL    (LeadLag T_2 / T_3)
     τ_m = y_LL - D_t ω_dev
 States: all units' P_v, then all units' x_LL. T_1 and T_3 must be > 0 (ANDES's zero-time-
@@ -74,20 +76,12 @@ class Tgov1Bank:
         pv, xll = self._split(xs)
         p = self.p
         f_pv = (self.tm0 - omega / (OMEGA_S * p.R) - pv) / p.T1
-        return np.concatenate([f_pv * self._active(pv, f_pv), (pv - xll) / p.T3])
-
-    def _active(self, pv: np.ndarray, f_pv: np.ndarray) -> np.ndarray:
-        """0 where the valve sits at a limit and is pushed outward (non-windup)."""
-        frozen = ((pv >= self.p.VMAX) & (f_pv > 0.0)) | ((pv <= self.p.VMIN) & (f_pv < 0.0))
-        return np.where(frozen, 0.0, 1.0)
+        return np.concatenate([f_pv, (pv - xll) / p.T3])
 
     def jacobian(self, xs: np.ndarray, omega: np.ndarray) -> dict[str, np.ndarray]:
         """Per-unit entries: d f_pv/d(P_v, ω), d f_ll/d(P_v, x_LL), d τ_m/d(P_v, x_LL, ω)."""
-        pv, _ = self._split(xs)
         p = self.p
-        f_pv = (self.tm0 - omega / (OMEGA_S * p.R) - pv) / p.T1
-        act = self._active(pv, f_pv)
-        return {"pv_pv": -act / p.T1, "pv_omega": -act / (OMEGA_S * p.R * p.T1),
+        return {"pv_pv": -1.0 / p.T1, "pv_omega": -1.0 / (OMEGA_S * p.R * p.T1),
                 "ll_pv": 1.0 / p.T3, "ll_ll": -1.0 / p.T3,
                 "tm_pv": self._lead, "tm_ll": 1.0 - self._lead, "tm_omega": -p.Dt / OMEGA_S}
 

@@ -373,11 +373,12 @@ class Simulator:
         x, y, f = self.solver.step(x, y, f, h)
         if self.model.groups:
             changed = False
-            ifd = self._outputs_at(x, y)["ifd"]
+            out = self._outputs_at(x, y)
+            ifd, vt = out["ifd"], out["vt"]
             frozen = self.model.frozen_states
             for grp in self.model.groups:
                 sl = slice(grp.offset, grp.offset + grp.bank.n_states)
-                xc = grp.bank.clamp(x[sl], ifd[grp.units])
+                xc = grp.bank.clamp(x[sl], ifd[grp.units], vt[grp.units])
                 xc = np.where(frozen[sl], x[sl], xc)  # a tripped unit's states stay put
                 if not np.array_equal(xc, x[sl]):
                     x[sl] = xc

@@ -90,6 +90,15 @@ class SPMModel:
             gov.offset = off
             off += int(gov.bank.n_states)
         self.nx = off
+        # per state: limits by the trapezoid target (spm_sim.dae), for the banks that never
+        # freeze their derivatives (the dyr models, ANDES's AntiWindup)
+        target = np.zeros(off, dtype=bool)
+        for grp in self.groups:
+            if not grp.bank.freeze_at_limits:
+                target[grp.offset: grp.offset + grp.bank.n_states] = True
+        for gov in self.governors:
+            target[gov.offset: gov.offset + gov.bank.n_states] = True
+        self.limit_by_target = target if target.any() else None
         self.ny = 2 * n_bus
         self.has_bank = np.zeros(m, dtype=bool)
         for grp in self.groups:
@@ -190,6 +199,8 @@ class SPMModel:
         efd = self.efd0 + self.u
         for grp in self.groups:
             efd[grp.units] = grp.bank.efd(x[grp.offset: grp.offset + grp.bank.n_states])
+            if grp.bank.speed_output:  # E_fd = ω(pu) times the bank's
+                efd[grp.units] *= 1.0 + x[self.m + grp.units] / OMEGA_S
         if not self.online.all():
             efd = np.where(self.online, efd, self._efd_held)
         return efd
@@ -316,6 +327,9 @@ class SPMModel:
                 add(r + grp.offset, c_vi[unit], v * vi[unit] / vt[unit])
                 r, c, v = _triplets(bank.defd_dx)
                 unit = u_[r]
+                if bank.speed_output:  # E_fd = (1 + ω/ω_s) E_FD(bank)
+                    add(i_eq[unit], i_om[unit], bank.efd(xs)[r] / (OMEGA_S * mach.td0[unit]))
+                    v = v * (1.0 + x[i_om[unit]] / OMEGA_S)
                 add(i_eq[unit], c + grp.offset, v / mach.td0[unit])
         # network rows: g = Y V - C I_gen + I_load
         r_re = nx + self.bus
@@ -390,9 +404,10 @@ class SPMModel:
         hi = np.full(self.nx, np.inf)
         if self.groups:
             ifd = self.field_current(self.stator(x, y), x)
+            vt = np.hypot(*self.terminal(y))
         for grp in self.groups:
             sl = slice(grp.offset, grp.offset + grp.bank.n_states)
-            lo[sl], hi[sl] = grp.bank.box_limits(ifd[grp.units])
+            lo[sl], hi[sl] = grp.bank.box_limits(ifd[grp.units], vt[grp.units])
         for gov in self.governors:
             sl = slice(gov.offset, gov.offset + gov.bank.n_states)
             lo[sl], hi[sl] = gov.bank.box_limits()

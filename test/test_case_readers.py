@@ -203,30 +203,23 @@ def write_dyr_subset(records, models: set[str], path: Path) -> list[str]:
     return [f"{r.model}@{r.bus}" for r in records if r not in kept]
 
 
-# (case, its dyr, fault bus): IEEE 14's GENROU have saturation (S(1.0) = 0.09), Kundur's not
-GENROU_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4), ("kundur", "kundur_full.dyr", 8))
-
-
-@pytest.mark.parametrize(("name", "dyr_name", "bus"), GENROU_ORACLE_CASES)
-def test_genrou_tgov1_dyr_runs_offline_and_equals_andes(name, dyr_name, bus, andes_cases,
-                                                        tmp_path):
-    """ANDES's raw file and the GENROU and TGOV1 records of its dyr (the exciters,
-    stabilizers and IEEEG1 governors left out: not simulated yet, so E_fd and the IEEEG1
-    units' τ_m stay constant in both tools) with `dynamics: dyr`: a 0.1 s bus fault, 5 s at
-    h = 0.01 s, the implicit trapezoid in both; ANDES reads the same files with its own
-    parsers and dyr mapping (scripts/andes_oracle.build_from_files). docs/cases.md quotes
-    the printed differences (-s)."""
+def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str,
+                          models: set[str], bus: int, x_fault: float) -> dict:
+    """ANDES's raw file and the `models` records of its dyr with `dynamics: dyr`: a 0.1 s
+    bus fault (reactance x_fault), 5 s at h = 0.01 s, the implicit trapezoid in both tools;
+    ANDES reads the same files with its own parsers and dyr mapping
+    (scripts/andes_oracle.build_from_files). The differences per sample, and our run."""
     andes_env = load_script("andes_env")
+    tmp_path.mkdir(parents=True, exist_ok=True)
     raw = andes_cases / name / f"{name}.raw"
-    dyr = tmp_path / f"{name}_genrou_tgov1.dyr"
-    left_out = write_dyr_subset(read_dyr(andes_cases / name / dyr_name), {"GENROU", "TGOV1"},
-                                dyr)
+    dyr = tmp_path / f"{name}_subset.dyr"
+    left_out = write_dyr_subset(read_dyr(andes_cases / name / dyr_name), models, dyr)
     (tmp_path / "s.yaml").write_text(yaml.safe_dump({
-        "name": f"{name}_genrou_fault{bus}", "case": {"raw": str(raw), "dyr": str(dyr)},
-        "dynamics": "dyr", "exciter_input": "none", "load_model": {"kind": "impedance"},
-        "h": 0.01, "dt_control": 0.01, "t_end": 5.0, "controllers": {"default": "none"},
+        "name": f"{name}_dyr_fault{bus}", "case": {"raw": str(raw), "dyr": str(dyr)},
+        "dynamics": "dyr", "load_model": {"kind": "impedance"}, "h": 0.01,
+        "dt_control": 0.01, "t_end": 5.0, "controllers": {"default": "none"},
         "solver": {"tol": 1e-10},
-        "events": [{"t": 0.5, "kind": "bus_fault", "bus": bus, "r": 0.0, "x": 0.01},
+        "events": [{"t": 0.5, "kind": "bus_fault", "bus": bus, "r": 0.0, "x": x_fault},
                    {"t": 0.6, "kind": "fault_clear", "bus": bus}]}))
     sc = load_scenario(tmp_path / "s.yaml")
     assert sc.machine_model == "genrou"
@@ -244,16 +237,73 @@ def test_genrou_tgov1_dyr_runs_offline_and_equals_andes(name, dyr_name, bus, and
     rows = np.array([np.flatnonzero(np.abs(out["t"] - tk) <= 1e-6)[-1] for tk in run.t[1:]])
     omega_a, delta_a = out["omega"][rows][:, order] - 1.0, out["delta"][rows][:, order]
     omega_pu = run.omega[1:] / OMEGA_S
-    d_omega = np.max(np.abs(omega_pu - omega_a))
     rel, rel_a = run.delta[1:] - run.delta[1:, :1], delta_a - delta_a[:, :1]
-    d_angle = np.rad2deg(np.max(np.abs(rel - rel_a)))
+    d_omega = np.max(np.abs(omega_pu - omega_a), axis=1)
+    d_angle = np.rad2deg(np.max(np.abs(rel - rel_a), axis=1))
     d_init = np.max(np.abs(out["delta0"][order] - sim.init.delta))
-    print(f"{name} GENROU+TGOV1 ({len(sim.dyn)} machines, {len(sim.dyn.governor_units)} "
-          f"TGOV1; left out {', '.join(left_out)}): max |d omega| {d_omega:.1e} pu, max "
-          f"|d(delta_j - delta_1)| {d_angle:.1e} deg, initial |d delta| {d_init:.1e} rad")
-    assert np.max(np.abs(omega_pu)) > 1e-3 and np.rad2deg(np.ptp(rel, axis=0)).max() > 10
+    print(f"{name} {'+'.join(sorted(models))} ({len(sim.dyn)} machines; left out "
+          f"{', '.join(left_out)}), fault x = {x_fault}: max |d omega| {d_omega.max():.1e} pu, "
+          f"max |d(delta_j - delta_1)| {d_angle.max():.1e} deg, initial |d delta| "
+          f"{d_init:.1e} rad")  # docs/cases.md quotes these (-s)
     assert d_init < 1e-9
-    assert d_omega < 1e-5 and d_angle < 0.01
+    return {"t": run.t[1:], "d_omega": d_omega, "d_angle": d_angle,
+            "omega_max": np.max(np.abs(omega_pu)),
+            "swing_deg": np.rad2deg(np.ptp(rel, axis=0)).max(), "scenario": sc}
+
+
+# (case, its dyr, fault bus): IEEE 14's GENROU have saturation (S(1.0) = 0.09), Kundur's not
+GENROU_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4), ("kundur", "kundur_full.dyr", 8))
+
+
+@pytest.mark.parametrize(("name", "dyr_name", "bus"), GENROU_ORACLE_CASES)
+def test_genrou_tgov1_dyr_runs_offline_and_equals_andes(name, dyr_name, bus, andes_cases,
+                                                        tmp_path):
+    """GENROU and TGOV1 only (the exciters, stabilizers and IEEEG1 governors left out of the
+    file both tools read: E_fd and the IEEEG1 units' τ_m stay constant in both)."""
+    r = dyr_run_against_andes(andes_cases, tmp_path, name, dyr_name, {"GENROU", "TGOV1"},
+                              bus, 0.01)
+    # the run moves well beyond the tolerances: the comparison means something
+    assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10
+    assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01
+
+
+def first_regulator_limit(sc) -> float:
+    """The first sample time at which an exciter's V_R sits at one of its limits."""
+    sim = Simulator(sc)
+    while not sim.done:
+        sim.advance(np.zeros(sim.m))
+        for grp in sim.model.groups:
+            b = grp.bank
+            lo, hi = b.box_limits(None, np.hypot(*sim.model.terminal(sim.y))[grp.units])
+            idx = [grp.offset + b.state_index(i, "V_R") for i in range(b.n_units)]
+            loc = [b.state_index(i, "V_R") for i in range(b.n_units)]
+            if np.any((sim.x[idx] >= hi[loc]) | (sim.x[idx] <= lo[loc])):
+                return sim.t
+    return np.inf
+
+
+def test_kundur_full_dyr_with_exdc2_equals_andes(andes_cases, tmp_path):
+    """Kundur's whole dyr (GENROU, EXDC2, TGOV1). A fault that keeps the EXDC2 regulators off
+    their limits: within 1e-5 pu and 0.01 deg of ANDES. A severe fault drives V_R to its
+    anti-windup limit: equal to 1e-8 pu until then; after, a remaining difference with a
+    known cause (docs/cases.md: in the step where the limit engages ANDES's AntiWindup
+    resets V_R after the exciter's other equations have used its unclamped iterate), held
+    here at the size measured."""
+    models = {"GENROU", "EXDC2", "TGOV1"}
+    mild = dyr_run_against_andes(andes_cases, tmp_path / "mild", "kundur", "kundur_full.dyr",
+                                 models, 8, 0.3)
+    assert first_regulator_limit(mild["scenario"]) == np.inf
+    assert mild["omega_max"] > 5e-4 and mild["swing_deg"] > 3
+    assert mild["d_omega"].max() < 1e-5 and mild["d_angle"].max() < 0.01
+    hard = dyr_run_against_andes(andes_cases, tmp_path / "hard", "kundur", "kundur_full.dyr",
+                                 models, 8, 0.01)
+    t_lim = first_regulator_limit(hard["scenario"])
+    before = hard["t"] < t_lim - 1e-9
+    print(f"kundur EXDC2 at its limit from t = {t_lim:.2f} s; before: max |d omega| "
+          f"{hard['d_omega'][before].max():.1e} pu")
+    assert 0.5 < t_lim < 0.6
+    assert hard["d_omega"][before].max() < 1e-8
+    assert hard["d_omega"].max() < 1e-4 and hard["d_angle"].max() < 0.5
 
 
 # ----------------------------------------------------------------- small files, no oracle

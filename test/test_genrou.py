@@ -22,6 +22,8 @@ from spm_sim.simulator import run as run_offline
 # Td10 Td20 Tq10 Tq20 H D xd xq xd1 xq1 xd2 xl S10 S12 (PSS/E order); saturated, on 100 MVA
 GENROU = "'GENROU' 1 6.5 0.06 0.2 0.05 4.0 0.5 1.8 1.75 0.6 0.8 0.23 0.15 0.09 0.38 /\n"
 TGOV1 = "'TGOV1' 1 0.05 0.05 1.05 0.3 1.0 2.1 0.1 /\n"
+# TR KA TA TB TC VRMAX VRMIN KE TE KF1 TF1 Switch E1 SE1 E2 SE2 (NPCC's, saturated)
+DC_EXCITER = " 1 0.02 50.0 0.06 0.0 0.0 7.3 -7.3 -0.02 0.5 0.08 1.0 0 2.0 0.0016 3.0 1.73 /\n"
 
 
 def write_case(tmp_path, dyr_text: str, zr: float = 0.003):
@@ -30,7 +32,7 @@ def write_case(tmp_path, dyr_text: str, zr: float = 0.003):
     dyr = tmp_path / "small.dyr"
     dyr.write_text(dyr_text)
     doc = {"name": "small_genrou", "case": {"raw": "small.raw", "dyr": "small.dyr"},
-           "dynamics": "dyr", "exciter_input": "none", "h": 0.01, "dt_control": 0.01,
+           "dynamics": "dyr", "h": 0.01, "dt_control": 0.01,
            "t_end": 1.0, "solver": {"tol": 1e-10},
            "events": [{"t": 0.2, "kind": "bus_fault", "bus": 2, "r": 0.0, "x": 0.05},
                       {"t": 0.3, "kind": "fault_clear", "bus": 2}]}
@@ -39,7 +41,7 @@ def write_case(tmp_path, dyr_text: str, zr: float = 0.003):
 
 
 def full_dyr() -> str:
-    return f"1 {GENROU}3 {GENROU}1 {TGOV1}"
+    return f"1 {GENROU}3 {GENROU}1 {TGOV1}1 'IEEEX1'{DC_EXCITER}3 'EXDC2'{DC_EXCITER}"
 
 
 def test_quadratic_saturation_through_its_two_points():
@@ -53,13 +55,16 @@ def test_genrou_initial_state_is_steady_and_the_jacobian_is_exact(tmp_path):
     sim = Simulator(load_scenario(write_case(tmp_path, full_dyr())))
     model = sim.model
     assert model.genrou and len(model.governors) == 1
-    assert model.nx == 6 * 2 + 2  # δ ω E'_d E'_q ψ_kd ψ_kq per machine, TGOV1's two states
+    assert [g.bank.KIND for g in model.groups] == ["EXDC2", "IEEEX1"]
+    # δ ω E'_d E'_q ψ_kd ψ_kq per machine, TGOV1's two states, V_C V_R E_FD X_F per exciter
+    assert model.nx == 6 * 2 + 2 + 2 * 4
     assert sim.initial_mismatch < 1e-10  # the power flow's tolerance
     rng = np.random.default_rng(3)
     x = sim.x + 1e-2 * rng.standard_normal(model.nx)
     y = sim.y + 1e-2 * rng.standard_normal(model.ny)
     # saturated at this point (|ψ''| > A): the saturation terms are in the comparison
     assert np.all(model.stator(x, y).se > 0.0)
+    assert np.all(np.abs(x[2:4]) > 1e-3)  # ω off synchronous: EXDC2's ω E_FD output
     jac = model.jacobian(x, y).toarray()
     z = np.concatenate([x, y])
     num = np.zeros_like(jac)
@@ -88,13 +93,13 @@ def test_genrou_run_keeps_synchronism_and_the_governor_acts(tmp_path):
 
 
 def test_dyr_dynamics_refuse_what_they_do_not_simulate(tmp_path):
-    path = write_case(tmp_path, full_dyr() + "3 'IEEEX1' 1" + " 1.0" * 16 + " /\n")
-    with pytest.raises(UnsupportedRecordError, match=r"IEEEX1 at bus 3 id 1.*small\.dyr:4"):
+    path = write_case(tmp_path, full_dyr() + "3 'ESST3A' 1" + " 1.0" * 21 + " /\n")
+    with pytest.raises(UnsupportedRecordError, match=r"ESST3A at bus 3 id 1.*small\.dyr:6"):
         Simulator(load_scenario(path))
     doc = yaml.safe_load(path.read_text())
     doc["case"]["drop_unsupported"] = True
     path.write_text(yaml.safe_dump(doc))
-    with pytest.warns(UnsupportedRecordWarning, match="IEEEX1"):
+    with pytest.warns(UnsupportedRecordWarning, match="ESST3A"):
         sim = Simulator(load_scenario(path))
     assert sim.model.genrou
     case = load_case(tmp_path / "small.raw")

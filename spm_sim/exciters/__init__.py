@@ -7,7 +7,9 @@ left out. ``state_offsets[i]:state_offsets[i+1]`` are unit i's states, ``state_n
 names, ``state_index(i, name)`` one global index.
 
 ``make_exciter_bank(kind, params_list, **options)`` builds one bank (one module per model
-family, as in ANDES: ``dc1c``, ``ac4c``; what they share in ``common``).
+family, as in ANDES: ``dc1c``, ``ac4c``; what they share in ``common``). PSS/E IEEEX1 and
+EXDC2 (from dyr files) are DC1C banks with ANDES's variations (``dc1c.IEEEX1Bank``,
+``dc1c.EXDC2Bank``: K_E as given, V_T-scaled V_R limits, speed times E_FD out).
 
 Inputs per unit: terminal voltage V_T (pu), supplementary signal u at the AVR summing junction
 (error = V_REF + u - V_C, paper Remark 4) and field current I_FD (AC4C's K_C term only).
@@ -46,7 +48,8 @@ Sources (the standard itself was not read; these are public transcriptions of it
 - K_E rule: CIM ExcDC2A / ExcIEEEDC1A ("if K_E is entered as zero, the model calculates an
   effective K_E such that the initial V_R is zero"); option: OpenIPSL
   calculate_dc_exciter_params.mo (PSS/E PAGV2 15.2.4).
-UEL/OEL/SCL inputs, load compensation (R_C, X_C) and V_T-scaled limits are not modelled.
+UEL/OEL/SCL inputs and load compensation (R_C, X_C) are not modelled; V_T-scaled limits
+only as IEEEX1's V_R limits.
 """
 
 from __future__ import annotations
@@ -58,19 +61,20 @@ from scipy.optimize import brentq
 
 from .ac4c import AC4C_DEFAULTS, AC4CBank
 from .common import ExciterBankBase, ExciterInitError, Saturation
-from .dc1c import DC1C_DEFAULTS, DC1CBank
+from .dc1c import DC1C_DEFAULTS, DC1CBank, EXDC2Bank, IEEEX1Bank
 
-__all__ = ["AC4C_DEFAULTS", "DC1C_DEFAULTS", "AC4CBank", "DC1CBank", "ExciterBank",
-           "ExciterBankBase", "ExciterInitError", "Saturation", "field_voltage_limits",
-           "make_exciter_bank"]
+__all__ = ["AC4C_DEFAULTS", "DC1C_DEFAULTS", "AC4CBank", "DC1CBank", "EXDC2Bank", "ExciterBank",
+           "ExciterBankBase", "ExciterInitError", "IEEEX1Bank", "Saturation",
+           "field_voltage_limits", "make_exciter_bank"]
 
 ExciterBank = DC1CBank | AC4CBank
-BANKS: dict[str, type[ExciterBank]] = {"DC1C": DC1CBank, "AC4C": AC4CBank}
+BANKS: dict[str, type[ExciterBank]] = {"DC1C": DC1CBank, "AC4C": AC4CBank,
+                                       "IEEEX1": IEEEX1Bank, "EXDC2": EXDC2Bank}
 
 
 def make_exciter_bank(kind: str, params_list: Sequence[Mapping[str, float]],
                       **options) -> ExciterBank:
-    """Bank for ``kind`` in {"DC1C", "AC4C"} (case-insensitive); options go to the class."""
+    """Bank for ``kind`` in BANKS (case-insensitive); options go to the class."""
     try:
         cls = BANKS[kind.upper()]
     except KeyError:

@@ -157,6 +157,7 @@ class AC4CBank(ExciterBankBase):
         c[self._C_NEG_EFD_E] = -g * self._r * s
         return self._px.data(c), self._pvt.data(c), self._pu.data(c)
 
-    def _state_limits(self, ifd: np.ndarray | None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    def _state_limits(self, ifd: np.ndarray | None, vt: np.ndarray | None = None
+                      ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """E_FD in [V_RMIN (- K_C I_FD), V_RMAX - K_C I_FD] (non-windup)."""
         return {"E_FD": self.efd_limits(ifd)}

@@ -190,6 +190,13 @@ class ExciterBankBase:
 
     KIND = ""
     STATE_ORDER: tuple[str, ...] = ()
+    # E_FD out = (1 + ω/ω_s) times the bank's E_FD (ANDES EXDC2's vout = ω v_p); the plant
+    # (spm_sim.spm_model) applies it, the bank's equations see its own E_FD
+    speed_output = False
+    # False: the non-windup limits' derivative is never set to 0 by the bank; the solver
+    # holds a state at its limit by the trapezoid target instead (spm_sim.dae
+    # limit_by_target; ANDES's AntiWindup)
+    freeze_at_limits = True
 
     n_units: int
     n_states: int
@@ -218,22 +225,27 @@ class ExciterBankBase:
         """E_FD per unit."""
         return x[self._i["E_FD"]]
 
-    def box_limits(self, ifd: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def box_limits(self, ifd: np.ndarray | None = None, vt: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
         """Per state, its non-windup (lower, upper) limit, ±inf where the state is free; a
-        K_C I_FD-dependent limit at the given field current (None = zeros)."""
+        K_C I_FD-dependent limit at the given field current (None = zeros), a V_T-scaled
+        one at the given V_T (None: unscaled)."""
         lo = np.full(self.n_states, -np.inf)
         hi = np.full(self.n_states, np.inf)
-        for name, (low, high) in self._state_limits(ifd).items():
+        for name, (low, high) in self._state_limits(ifd, vt).items():
             lo[self._i[name]], hi[self._i[name]] = low, high
         return lo, hi
 
-    def _state_limits(self, ifd: np.ndarray | None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    def _state_limits(self, ifd: np.ndarray | None, vt: np.ndarray | None = None
+                      ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Limited state name -> per-unit (lower, upper) limits."""
         raise NotImplementedError
 
-    def clamp(self, x: np.ndarray, ifd: np.ndarray | None = None) -> np.ndarray:
-        """Copy of x inside the non-windup limits (pass ifd when a limit depends on it)."""
-        lo, hi = self.box_limits(ifd)
+    def clamp(self, x: np.ndarray, ifd: np.ndarray | None = None,
+              vt: np.ndarray | None = None) -> np.ndarray:
+        """Copy of x inside the non-windup limits (pass ifd, vt when a limit depends on
+        them)."""
+        lo, hi = self.box_limits(ifd, vt)
         return np.minimum(np.maximum(x, lo), hi)
 
     # The empty-subset shortcuts below skip numpy calls that do nothing (sample data have

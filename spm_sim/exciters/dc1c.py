@@ -45,15 +45,21 @@ class DC1CBank(ExciterBankBase):
     ke_rule (used for units whose K_E is given as 0, at ``initialize``):
       "zero_vr": K_E = -S_E(E_FD0), so V_R0 = 0 [CIM ExcDC2A/ExcIEEEDC1A]; default.
       "psse":    K_E = V_RMAX/(10 E_FD0) - S_E(E_FD0) [OpenIPSL calculate_dc_exciter_params].
+      "given":   K_E = 0 kept (ANDES's IEEEX1 and EXDC2).
+    vt_limits: V_R's limits are V_T V_RMIN, V_T V_RMAX (ANDES IEEEX1), taken at the V_T
+      passed in (box_limits: at the step's start).
     """
 
     KIND = "DC1C"
     STATE_ORDER = ("V_C", "V_LL", "V_R", "E_FD", "X_F")
+    KE_RULES = ("zero_vr", "psse", "given")
 
     def __init__(self, params_list: Sequence[Mapping[str, float]],
-                 saturation: str = "quadratic", ke_rule: str = "zero_vr"):
-        if ke_rule not in ("zero_vr", "psse"):
-            raise ValueError(f"ke_rule must be 'zero_vr' or 'psse', not {ke_rule!r}")
+                 saturation: str = "quadratic", ke_rule: str = "zero_vr",
+                 vt_limits: bool = False):
+        if ke_rule not in self.KE_RULES:
+            raise ValueError(f"ke_rule must be one of {self.KE_RULES}, not {ke_rule!r}")
+        self.vt_limits = vt_limits
         p = _params_array(params_list, DC1C_DEFAULTS, self.KIND)
         self.params = p
         self.n_units = len(params_list)
@@ -73,7 +79,7 @@ class DC1CBank(ExciterBankBase):
         self.ke = p["K_E"].copy()  # effective K_E; K_E = 0 units get theirs in initialize
         self._has_efdmin = bool(np.any(np.isfinite(p["E_FDMIN"])))
         self._ones = np.ones(self.n_units)
-        self._ke_computed = p["K_E"] == 0.0
+        self._ke_computed = (p["K_E"] == 0.0) & (ke_rule != "given")
         self._zeros = np.zeros(self.n_units)
         self.vref = np.zeros(self.n_units)
         always = np.ones(self.n_units, dtype=bool)
@@ -134,17 +140,18 @@ class DC1CBank(ExciterBankBase):
         se0 = self.sat.se(efd0)
         with np.errstate(divide="ignore"):
             psse = p["V_RMAX"] / (10.0 * efd0) - se0
-        ke_new = -se0 if self.ke_rule == "zero_vr" else psse
+        ke_new = psse if self.ke_rule == "psse" else -se0
         if self.ke_rule == "psse" and np.any(self._ke_computed & (efd0 <= 0.0)):
             raise ExciterInitError("DC1C: the 'psse' K_E rule needs E_FD0 > 0")
         self.ke = np.where(self._ke_computed, ke_new, p["K_E"])
         vr0 = efd0 * (self.ke + se0)
-        bad = np.flatnonzero((vr0 > p["V_RMAX"]) | (vr0 < p["V_RMIN"]))
+        vr_lo, vr_hi = self._vr_limits(vt0)
+        bad = np.flatnonzero((vr0 > vr_hi) | (vr0 < vr_lo))
         if bad.size:
             i = int(bad[0])
             raise ExciterInitError(
                 f"DC1C unit {i}: E_FD0 = {efd0[i]:.4g} needs V_R0 = {vr0[i]:.4g} outside "
-                f"[V_RMIN, V_RMAX] = [{p['V_RMIN'][i]:.4g}, {p['V_RMAX'][i]:.4g}] "
+                f"[V_RMIN, V_RMAX] = [{vr_lo[i]:.4g}, {vr_hi[i]:.4g}] "
                 f"(units out of range: {bad.tolist()})")
         low = np.flatnonzero(efd0 < p["E_FDMIN"])
         if low.size:
@@ -171,14 +178,23 @@ class DC1CBank(ExciterBankBase):
         y, ll = self._lead_lag(x, e)
         return e, y, ll, efd, vf
 
-    def _raw_vr_efd(self, x, y, efd):
+    def _vr_limits(self, vt: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        p = self.params
+        if not self.vt_limits or vt is None:
+            return p["V_RMIN"], p["V_RMAX"]
+        return p["V_RMIN"] * vt, p["V_RMAX"] * vt
+
+    def _raw_vr_efd(self, x, y, efd, vt):
         p = self.params
         vr = x[self._i["V_R"]]
         f_vr = (p["K_A"] * y - vr) / p["T_A"]
         satp, dsat = self.sat.product(efd)
         f_efd = (vr - self.ke * efd - satp) / p["T_E"]
-        act_vr = _nonwindup_active(vr, f_vr, p["V_RMIN"], p["V_RMAX"])
-        if self._has_efdmin:
+        if self.freeze_at_limits:
+            act_vr = _nonwindup_active(vr, f_vr, *self._vr_limits(vt))
+        else:
+            act_vr = self._ones
+        if self._has_efdmin and self.freeze_at_limits:
             act_efd = _nonwindup_active(efd, f_efd, p["E_FDMIN"], np.inf)
         else:
             act_efd = self._ones
@@ -188,7 +204,7 @@ class DC1CBank(ExciterBankBase):
                     ifd: np.ndarray | None = None) -> np.ndarray:
         """dx/dt (ifd unused by DC1C)."""
         e, y, ll, efd, vf = self._signals(x, vt, u)
-        f_vr, f_efd, act_vr, act_efd, _ = self._raw_vr_efd(x, y, efd)
+        f_vr, f_efd, act_vr, act_efd, _ = self._raw_vr_efd(x, y, efd, vt)
         dx = np.empty(self.n_states)
         self._transducer_rows(dx, x, vt)
         self._ll_rows(dx, e, ll)
@@ -202,7 +218,7 @@ class DC1CBank(ExciterBankBase):
         """CSR data of (df/dx, df/dV_T, df/du) on the patterns of ``jacobian_patterns``."""
         p = self.params
         _, y, _, efd, _ = self._signals(x, vt, u)
-        _, _, act_vr, act_efd, dsat = self._raw_vr_efd(x, y, efd)
+        _, _, act_vr, act_efd, dsat = self._raw_vr_efd(x, y, efd, vt)
         g = act_vr * p["K_A"] / p["T_A"]  # dV_R'/dy
         g_e = g * self._r  # dV_R'/de
         kt = self._kf_tf
@@ -217,8 +233,38 @@ class DC1CBank(ExciterBankBase):
         c[self._C_EFD_SELF] = -act_efd * (self.ke + dsat) / p["T_E"]
         return self._px.data(c), self._pvt.data(c), self._pu.data(c)
 
-    def _state_limits(self, ifd: np.ndarray | None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """V_R in [V_RMIN, V_RMAX], E_FD >= E_FDMIN (non-windup limits)."""
+    def _state_limits(self, ifd: np.ndarray | None, vt: np.ndarray | None = None
+                      ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """V_R in [V_RMIN, V_RMAX] (times V_T with vt_limits), E_FD >= E_FDMIN (non-windup
+        limits)."""
         p = self.params
-        return {"V_R": (p["V_RMIN"], p["V_RMAX"]),
+        return {"V_R": self._vr_limits(vt),
                 "E_FD": (p["E_FDMIN"], np.full(self.n_units, np.inf))}
+
+
+class IEEEX1Bank(DC1CBank):
+    """PSS/E IEEEX1 as ANDES 2.0 defines it (andes/models/exciter/ieeex1.py): the DC1C
+    structure above with K_E used as given (0 included) and V_R limited to
+    [V_T V_RMIN, V_T V_RMAX]. Parameters in the DC1C names (the dyr's TR KA TA TB TC VRMAX
+    VRMIN KE TE KF1 TF1 E1 SE1 E2 SE2; its Switch is ignored, as ANDES does)."""
+
+    KIND = "IEEEX1"
+    freeze_at_limits = False
+
+    def __init__(self, params_list: Sequence[Mapping[str, float]],
+                 saturation: str = "quadratic"):
+        super().__init__(params_list, saturation=saturation, ke_rule="given", vt_limits=True)
+
+
+class EXDC2Bank(DC1CBank):
+    """PSS/E EXDC2 as ANDES 2.0 defines it (andes/models/exciter/exdc2.py): the DC1C
+    structure with K_E used as given and fixed V_R limits; its output to the field is
+    ω v_p (speed in pu times E_FD, applied by the plant: ``speed_output``)."""
+
+    KIND = "EXDC2"
+    speed_output = True
+    freeze_at_limits = False
+
+    def __init__(self, params_list: Sequence[Mapping[str, float]],
+                 saturation: str = "quadratic"):
+        super().__init__(params_list, saturation=saturation, ke_rule="given")
