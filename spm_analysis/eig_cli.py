@@ -43,7 +43,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="every machine's controller kind (aec, rnc, none or an installed "
                         "package's), or per machine DEFAULT,M=KIND,A-B=KIND (default: the "
                         "scenario's); a kind's internal states are linearized like the AEC's")
-    p.add_argument("--machine-model", choices=MACHINE_MODELS, default=None)
+    # a switch between the models a dynamics file gives (genrou is a dyr's, not linearized yet)
+    p.add_argument("--machine-model", choices=[m for m in MACHINE_MODELS if m != "genrou"],
+                   default=None)
     p.add_argument("--exciter-input", choices=EXCITER_INPUTS, default=None)
     p.add_argument("--params", type=Path, default=None,
                    help="controllers' ROS parameters file (default: config/controllers.yaml)")

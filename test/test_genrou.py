@@ -129,3 +129,19 @@ def test_scenario_dyr_dynamics_go_with_genrou(tmp_path):
     path.write_text(yaml.safe_dump(doc))
     with pytest.raises(ScenarioError, match="'dyr' takes the case's dyr file"):
         load_scenario(path)
+
+
+def test_aec_runs_closed_loop_on_genrou_machines_with_their_own_flux(tmp_path):
+    """The AEC's E'_q (estimator `plant`) is GENROU's transient flux e'_q, the state."""
+    from aec_node.closed_loop import run_closed_loop
+    from spm_sim.units import OMEGA_S
+
+    sc = load_scenario(write_case(tmp_path, full_dyr()))
+    sim = Simulator(sc)
+    meas = sim.measurements()
+    assert np.array_equal(meas.e_q_prime, sim.x[3 * sim.m:4 * sim.m])
+    base = run_offline(sc)
+    run = run_closed_loop(sc, kinds=["aec", "aec"])
+    assert run.diverged is None
+    assert np.max(np.abs(run.u)) > 1e-3  # the controllers act
+    assert not np.allclose(run.omega / OMEGA_S, base.omega / OMEGA_S, atol=1e-6)
