@@ -251,11 +251,13 @@ def classical_spec(case: Any, machines: Any, events: list[dict], h: float, t_end
 
 
 def files_spec(raw: Path, dyr: Path, case: Any, events: list[Any], h: float, t_end: float,
-               machine_model: str = "GENROU", load_model: dict | None = None,
+               machine_model: str | list[str] = ("GENROU", "GENCLS"),
+               load_model: dict | None = None,
                **tds_extra: Any) -> dict[str, Any]:
     """ANDES reads the raw and dyr files itself (andes_oracle.build_from_files): its own
     parsers and dyr parameter mapping, the product's faults."""
-    return {"raw": str(raw), "dyr": str(dyr), "machines": {"model": machine_model},
+    models = [machine_model] if isinstance(machine_model, str) else list(machine_model)
+    return {"raw": str(raw), "dyr": str(dyr), "machines": {"model": models},
             "pq": pq_config(load_model), "events": oracle_events(case, events),
             "tds": _tds(h, t_end, **tds_extra)}
 

@@ -15,7 +15,8 @@ the results to an npz.
 
 Input JSON, either case files ANDES reads itself:
   raw, dyr: a PSS/E raw file and its dyr (andes.load(raw, addfile=dyr): ANDES's own parsers
-      and parameter mapping); machines: {model: the dyr's machine model, e.g. GENROU};
+      and parameter mapping); machines: {model: the dyr's machine model, e.g. GENROU, or a
+      list of them, e.g. [GENROU, GENCLS]: the outputs concatenated in that order};
       pq, events (bus_fault / fault_clear only), tds, pflow_tol as below. ANDES's 1e-8 line
       regularization is subtracted after the per-unit conversion (as
       scripts/andes_pf_oracle.py does).
@@ -45,6 +46,7 @@ or the product's data (all powers/impedances per unit on ``base_mva`` unless sai
 
 Output npz: t, delta (rad), omega (pu speed, 1 = synchronous), pe (pu, system base),
   delta0, omega0 (initialized states at t = 0; ANDES's time series starts at the first step),
+  gen_bus, gen_id (each machine's bus and PSS/E machine id),
   [v, a: bus voltage magnitude and angle], pf_vm, pf_va (rad, bus order of the input),
   gen_bus, pq_bus, pq_req, pq_xeq, pq_v0 (ANDES PQ's constant-impedance equivalents and the
   voltage they were taken at), pq_config (PQ config values in PQ_CONFIG_KEYS order),
@@ -290,9 +292,13 @@ def run(spec: dict) -> dict[str, Any]:
     if spec["tds"].get("strict_fixed_step", True):
         _pin_step_size(ss)  # after TDS.init, which re-creates TDS.method
     t3 = time.perf_counter()
-    gen_model = getattr(ss, spec["machines"]["model"])
-    delta0 = np.array(ss.dae.x[gen_model.delta.a], dtype=float)
-    omega0 = np.array(ss.dae.x[gen_model.omega.a], dtype=float)
+    # one machine model, or a list of them (a dyr's GENROU and GENCLS), in that order
+    models = spec["machines"]["model"]
+    gens = [getattr(ss, m) for m in ([models] if isinstance(models, str) else models)]
+    gens = [g for g in gens if g.n > 0]
+    addr = {k: np.concatenate([getattr(g, k).a for g in gens]) for k in ("delta", "omega", "Pe")}
+    delta0 = np.array(ss.dae.x[addr["delta"]], dtype=float)
+    omega0 = np.array(ss.dae.x[addr["omega"]], dtype=float)
     stamps, niter = _instrument_steps(ss)
     converged = bool(ss.TDS.run())
     t4 = time.perf_counter()
@@ -304,15 +310,18 @@ def run(spec: dict) -> dict[str, Any]:
     ts = ss.dae.ts
     out: dict[str, Any] = {
         "t": np.array(ts.t, dtype=float),
-        "delta": np.array(ts.x[:, gen_model.delta.a], dtype=float),
-        "omega": np.array(ts.x[:, gen_model.omega.a], dtype=float),
-        "pe": np.array(ts.y[:, gen_model.Pe.a], dtype=float),
+        "delta": np.array(ts.x[:, addr["delta"]], dtype=float),
+        "omega": np.array(ts.x[:, addr["omega"]], dtype=float),
+        "pe": np.array(ts.y[:, addr["Pe"]], dtype=float),
         "delta0": delta0,
         "omega0": omega0,
         "pf_vm": pf_vm,
         "pf_va": pf_va,
         "bus_numbers": np.array(ss.Bus.idx.v, dtype=int),
-        "gen_bus": np.array(gen_model.bus.v, dtype=int),
+        "gen_bus": np.concatenate([np.array(g.bus.v, dtype=int) for g in gens]),
+        # the PSS/E machine id of each (from raw files; "" otherwise)
+        "gen_id": np.concatenate([np.array([str(s or "").strip() for s in g.subidx.v])
+                                  for g in gens]),
         "timing_import": t_import,
         "timing_build": t1 - t0,
         "timing_pflow": t2 - t1,

@@ -9,7 +9,7 @@ Values given on a unit override those of its `type`. Reactances in pu and H (MW*
 (pu/pu) on the unit's `mva` base; time constants in s.
 
 A PSS/E dyr file (a `.dyr` path, with the raw case it goes with) is read instead by
-load_dyr_dynamics: GENROU machines (spm_sim.genrou), IEEEX1 and EXDC2 exciters
+load_dyr_dynamics: GENROU and GENCLS machines (spm_sim.genrou), IEEEX1 and EXDC2 exciters
 (spm_sim.exciters, DC1C banks with ANDES's variations) and TGOV1 governors
 (spm_sim.governors), their parameters mapped as ANDES's dyr reader maps them
 (andes/io/psse-dyr.yaml: x''_q = x''_d, r_a = the raw generator's ZSORCE R, M = 2H,
@@ -32,7 +32,7 @@ from spm_sim.case_io import CaseFileError, Unsupported, settle_unsupported
 from spm_sim.genrou import GenrouParams
 from spm_sim.governors import TGOV1_FIELDS, Tgov1Params
 from spm_sim.paths import config_dir, read_yaml
-from spm_sim.psse_dyr import read_dyr
+from spm_sim.psse_dyr import SIMULATED, read_dyr
 from spm_sim.psse_raw import generator_sources
 from spm_sim.units import machine_to_system_impedance, machine_to_system_inertia
 
@@ -229,8 +229,7 @@ GENROU_FIELDS = ("Td10", "Td20", "Tq10", "Tq20", "H", "D", "xd", "xq", "xd1", "x
 # IEEEX1 and EXDC2 records in the DC1C bank's names (their Switch ignored, as ANDES does)
 DC_EXCITER_FIELDS = ("T_R", "K_A", "T_A", "T_B", "T_C", "V_RMAX", "V_RMIN", "K_E", "T_E",
                      "K_F", "T_F", "Switch", "E_1", "S_E1", "E_2", "S_E2")
-EXCITERS = ("IEEEX1", "EXDC2")
-SIMULATED = ("GENROU", "TGOV1", *EXCITERS)
+GENCLS_FIELDS = ("H", "D")  # x'_d and r_a: the raw generator's ZSORCE (ANDES: xd1 = xs)
 
 
 def _dyr_numbers(path: Path, rec, names: tuple[str, ...]) -> dict[str, float]:
@@ -244,8 +243,8 @@ def _dyr_numbers(path: Path, rec, names: tuple[str, ...]) -> dict[str, float]:
 
 
 def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) -> MachineData:
-    """GENROU machines and TGOV1 governors of a dyr file for its raw case (module
-    docstring); every online unit needs a GENROU record."""
+    """The machines, exciters and governors of a dyr file for its raw case (module
+    docstring); every online unit needs a GENROU or GENCLS record."""
     if case.path is None or case.path.suffix.lower() != ".raw":
         raise DynamicsError(f"{path}: a dyr file's machines go with a PSS/E raw case, not "
                             f"{case.path}")
@@ -267,8 +266,10 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         if row is None:
             raise CaseFileError(path, rec.line, f"{model} at bus {rec.bus} id {rec.id}: no "
                                 f"such generator in {case.path}")
-        table, fields = {"GENROU": (machines, GENROU_FIELDS), "TGOV1": (governors, TGOV1_FIELDS)
-                         }.get(model, (exciters, DC_EXCITER_FIELDS))
+        table, fields = {"GENROU": (machines, GENROU_FIELDS),
+                         "GENCLS": (machines, GENCLS_FIELDS),
+                         "TGOV1": (governors, TGOV1_FIELDS)}.get(model,
+                                                                 (exciters, DC_EXCITER_FIELDS))
         if row in table:
             raise CaseFileError(path, rec.line, f"a second {table[row]['model']} for the "
                                 f"unit at bus {rec.bus} id {rec.id} ({model})")
@@ -278,16 +279,31 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
     online = np.flatnonzero(case.gen["GEN_STATUS"] > 0)
     missing = [int(g) for g in online if int(g) not in machines]
     if missing:
-        raise DynamicsError(f"{path}: no GENROU record for the unit(s) at bus(es) "
+        raise DynamicsError(f"{path}: no GENROU or GENCLS record for the unit(s) at bus(es) "
                             f"{[sources[g].bus for g in missing]}")
+    on_classical = sorted(g for g in exciters if machines.get(g, {}).get("model") == "GENCLS")
+    if on_classical:
+        raise DynamicsError(f"{path}: exciter at line(s) "
+                            f"{[exciters[g]['line'] for g in on_classical]}"
+                            " on a GENCLS unit (a constant E': no field to drive)")
     orphans = sorted((set(governors) | set(exciters)) - set(machines))
     if orphans:
         lines = [(governors.get(g) or exciters[g])["line"] for g in orphans]
         raise DynamicsError(f"{path}: governor or exciter at line(s) {lines} for a unit "
-                            "without a GENROU")
+                            "without a machine record")
     rows = [int(g) for g in online]
     mva = np.array([sources[g].mbase for g in rows])
     to_sys = case.base_mva / mva  # impedances; powers scale by its inverse
+
+    classical = np.array([machines[g]["model"] == "GENCLS" for g in rows])
+    zx = np.array([sources[g].zx for g in rows])
+    for g in rows:  # a GENCLS as GENROU's classical unit (spm_sim.genrou)
+        if machines[g]["model"] == "GENCLS":
+            x = sources[g].zx
+            machines[g].update(xd=x, xq=x, xd1=x, xq1=x, xd2=x, xl=0.0, Td10=1.0, Tq10=1.0,
+                               Td20=1.0, Tq20=1.0, S10=0.0, S12=0.0)
+    if np.any(classical & ~(zx > 0.0)):
+        raise DynamicsError(f"{path}: a GENCLS unit's ZSORCE X (its x'_d) must be > 0")
 
     def col(key: str) -> np.ndarray:
         return np.array([machines[g][key] for g in rows])
@@ -297,7 +313,8 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         xq1=col("xq1") * to_sys, xd2=col("xd2") * to_sys, xl=col("xl") * to_sys,
         ra=np.array([sources[g].zr for g in rows]) * to_sys,
         Td10=col("Td10"), Tq10=col("Tq10"), Td20=col("Td20"), Tq20=col("Tq20"),
-        S10=col("S10"), S12=col("S12"), H=col("H") / to_sys, D=col("D") / to_sys)
+        S10=col("S10"), S12=col("S12"), H=col("H") / to_sys, D=col("D") / to_sys,
+        classical=classical)
     gov_units = np.array([j for j, g in enumerate(rows) if g in governors], dtype=int)
     tgov1 = None
     if len(gov_units):
@@ -309,7 +326,6 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         tgov1 = Tgov1Params(R=gcol("R") * k, T1=gcol("T1"), VMAX=gcol("VMAX") / k,
                             VMIN=gcol("VMIN") / k, T2=gcol("T2"), T3=gcol("T3"),
                             Dt=gcol("Dt") / k)
-    m = len(rows)
     exc = [exciters.get(g) for g in rows]
     return MachineData(
         gen_rows=online.copy(), bus=case.gen["GEN_BUS"][online].astype(int), mva=mva,
@@ -317,5 +333,6 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         H=gr.H, D=gr.D, exciter=[e["model"] if e else "none" for e in exc],
         exciter_params=[{k: e[k] for k in DC_EXCITER_FIELDS if k != "Switch"} if e else {}
                         for e in exc],
-        unit_type=["GENROU"] * m, source=path, genrou=gr, governor_units=gov_units,
+        unit_type=[machines[g]["model"] for g in rows], source=path, genrou=gr,
+        governor_units=gov_units,
         tgov1=tgov1)

@@ -28,6 +28,11 @@ x_l), γ_d2 = (x'_d - x''_d)/(x'_d - x_l)^2, γ_q2 = (x'_q - x''_q)/(x'_q - x_l)
 The exciter's field current input is X_ad I_fd (= E_fd in steady state). The initial state
 follows ANDES (after OpenIPSL's GENROU.mo): δ from the sub-transient flux behind
 r_a + j x''_d and the saturated q-axis.
+
+A classical unit (PSS/E GENCLS, ANDES GENCLS: a constant E' behind r_a + j x'_d) is the same
+equations with x_d = x_q = x'_d = x'_q = x''_d, x_l = 0 and no saturation: then ψ''_d = E'_q,
+ψ''_q = e'_d = 0, X_ad I_fd = X_aq I_1q + ... = E'_q, so E'_q and E'_d stand still with
+E_fd = E_fd0; its damper rows are set to 0 (they feed nothing there).
 """
 
 from __future__ import annotations
@@ -62,6 +67,7 @@ class GenrouParams:
     S12: np.ndarray
     H: np.ndarray
     D: np.ndarray
+    classical: np.ndarray | None = None  # bool per machine: a GENCLS (module docstring)
 
 
 @dataclass
@@ -107,8 +113,16 @@ class GenrouBank:
         self.p = p
         self.m = len(p.xd)
         self.bus_rows = np.asarray(bus_rows, dtype=int)
-        bad = np.flatnonzero(~(p.xl < p.xd2) | ~(p.xd2 < p.xd1) | ~(p.xd1 < p.xd)
-                             | ~(p.xd2 < p.xq1) | ~(p.xq1 <= p.xq))
+        cls = np.zeros(self.m, dtype=bool) if p.classical is None else p.classical.astype(bool)
+        self.dampers = (~cls).astype(float)  # 0: a classical unit's damper rows held at 0
+        same = np.ones(self.m, dtype=bool)
+        for v in (p.xq, p.xd1, p.xq1, p.xd2):
+            same &= v == p.xd
+        if np.any(cls & ~(same & (p.xl == 0.0) & (p.S10 == 0.0) & (p.xd1 > 0.0))):
+            raise ValueError("GENROU: a classical unit needs x_d = x_q = x'_d = x'_q = x''_d > 0,"
+                             " x_l = 0 and S(1.0) = 0")
+        bad = np.flatnonzero(~cls & (~(p.xl < p.xd2) | ~(p.xd2 < p.xd1) | ~(p.xd1 < p.xd)
+                                     | ~(p.xd2 < p.xq1) | ~(p.xq1 <= p.xq)))
         if bad.size:
             raise ValueError(f"GENROU: need x_l < x''_d < x'_d < x_d and x''_q < x'_q <= x_q "
                              f"(machines {bad.tolist()})")
@@ -226,8 +240,8 @@ class GenrouBank:
         d_omega = self.k_omega * (pm - pt.te - self.D * omega / OMEGA_S)
         d_ed = pt.xaq / p.Tq10  # E'_d = -e'_d
         d_eq = (efd - pt.ifd) / p.Td10
-        d_kd = (-kd + eq - (p.xd1 - p.xl) * pt.i_d) / p.Td20
-        d_kq = (-kq - ed + (p.xq1 - p.xl) * pt.i_q) / p.Tq20
+        d_kd = self.dampers * (-kd + eq - (p.xd1 - p.xl) * pt.i_d) / p.Td20
+        d_kq = self.dampers * (-kq - ed + (p.xq1 - p.xl) * pt.i_q) / p.Tq20
         return omega, d_omega, d_ed, d_eq, d_kd, d_kq
 
     def state_gradients(self, pt: GenrouPoint) -> dict[str, np.ndarray]:
@@ -242,4 +256,5 @@ class GenrouBank:
         g_kq[D_KQ] -= 1.0
         g_kq[D_ED] -= 1.0
         return {"omega": -self.k_omega * g["te"], "ed": g["xaq"] / p.Tq10,
-                "eq": -g["ifd"] / p.Td10, "kd": g_kd / p.Td20, "kq": g_kq / p.Tq20}
+                "eq": -g["ifd"] / p.Td10, "kd": self.dampers * g_kd / p.Td20,
+                "kq": self.dampers * g_kq / p.Tq20}

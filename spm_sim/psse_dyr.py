@@ -5,8 +5,9 @@ end with '/' (PSS/E POM, "Dynamics Data File"). Reading a case checks each recor
 model that the project is to support (KNOWN) passes; any other is an unsupported record
 (refused naming model, file and line, or left out with a warning under drop_unsupported).
 A scenario with ``dynamics: dyr`` simulates the file's models (their parameters read by
-spm_sim.dynamics.load_dyr_dynamics: GENROU and TGOV1 so far, the rest refused there the
-same way); other scenarios take their dynamic data from their ``dynamics:`` file.
+spm_sim.dynamics.load_dyr_dynamics: GENROU, GENCLS, IEEEX1, EXDC2 and TGOV1 so far, the
+rest refused there the same way); other scenarios take their dynamic data from their
+``dynamics:`` file.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from spm_sim.case_io import CaseFileError, Unsupported, settle_unsupported
 # Kundur dyr uses
 KNOWN = ("GENCLS", "GENROU", "GENSAL", "IEEEX1", "EXST1", "ESST3A", "ESDC2A", "EXDC2",
          "SEXS", "TGOV1", "IEEEG1", "IEEEST", "ST2CUT")
+# the models a scenario's dynamics: dyr simulates (spm_sim.dynamics.load_dyr_dynamics)
+SIMULATED = ("GENROU", "GENCLS", "TGOV1", "IEEEX1", "EXDC2")
 
 
 @dataclass(frozen=True)
@@ -100,7 +103,6 @@ def check_dyr(path: Path | str, drop_unsupported: bool = False) -> list[str]:
     count = Counter(r.model.upper() for r in records
                     if r.model.upper() in KNOWN and r.bus is not None)
     listing = ", ".join(f"{m} x{c}" for m, c in sorted(count.items()))
-    notes.append(f"dyr {path.name}: {listing or 'no records'} (models checked; simulated "
-                 "with the scenario's dynamics: dyr, GENROU and TGOV1 so far, "
-                 "spm_sim.dynamics.load_dyr_dynamics)")
+    notes.append(f"dyr {path.name}: {listing or 'no records'} (models checked; a scenario "
+                 f"with dynamics: dyr simulates {', '.join(SIMULATED)})")
     return notes

@@ -424,6 +424,15 @@ class SPMModel:
             self.begin_step(x, y)
             lim = self._limits
         lo, hi = lim
+        vt_groups = [g for g in self.groups if getattr(g.bank, "vt_limits", False)]
+        if vt_groups:  # V_T-scaled limits at this iterate's V_T (ANDES IEEEX1's VarService)
+            lo, hi = lo.copy(), hi.copy()
+            vt = np.hypot(*self.terminal(y))
+            for grp in vt_groups:
+                sl = slice(grp.offset, grp.offset + grp.bank.n_states)
+                lo[sl], hi[sl] = grp.bank.box_limits(None, vt[grp.units])
+                frozen = self._frozen[sl]
+                lo[sl][frozen], hi[sl][frozen] = -np.inf, np.inf
         x = np.minimum(np.maximum(x, lo), hi)
         return x, (x >= hi).astype(np.int8) - (x <= lo).astype(np.int8)
 

@@ -203,15 +203,26 @@ def write_dyr_subset(records, models: set[str], path: Path) -> list[str]:
     return [f"{r.model}@{r.bus}" for r in records if r not in kept]
 
 
+def machine_id(value) -> str:
+    """A PSS/E machine id as both tools spell it ('1', '1 ', ANDES's '1.0')."""
+    text = str(value).strip().strip("'").strip()
+    try:
+        number = float(text)
+    except ValueError:
+        return text
+    return str(int(number)) if number.is_integer() else text
+
+
 def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str,
-                          models: set[str], bus: int, x_fault: float) -> dict:
-    """ANDES's raw file and the `models` records of its dyr with `dynamics: dyr`: a 0.1 s
-    bus fault (reactance x_fault), 5 s at h = 0.01 s, the implicit trapezoid in both tools;
-    ANDES reads the same files with its own parsers and dyr mapping
+                          models: set[str], bus: int, x_fault: float, raw: Path | None = None,
+                          andes_tol: float = 1e-10) -> dict:
+    """ANDES's raw file (or `raw`) and the `models` records of its dyr with `dynamics: dyr`:
+    a 0.1 s bus fault (reactance x_fault), 5 s at h = 0.01 s, the implicit trapezoid in both
+    tools; ANDES reads the same files with its own parsers and dyr mapping
     (scripts/andes_oracle.build_from_files). The differences per sample, and our run."""
     andes_env = load_script("andes_env")
     tmp_path.mkdir(parents=True, exist_ok=True)
-    raw = andes_cases / name / f"{name}.raw"
+    raw = raw or andes_cases / name / f"{name}.raw"
     dyr = tmp_path / f"{name}_subset.dyr"
     left_out = write_dyr_subset(read_dyr(andes_cases / name / dyr_name), models, dyr)
     (tmp_path / "s.yaml").write_text(yaml.safe_dump({
@@ -228,12 +239,16 @@ def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str,
     run = run_offline(sc)
     assert run.diverged is None
     spec = andes_env.files_spec(raw, dyr, sim.case, sc.events, sc.h, sc.t_end,
-                                load_model=sc.load_model, tol=1e-10, max_iter=30, honest=1,
+                                load_model=sc.load_model, tol=andes_tol, max_iter=30, honest=1,
                                 event_eps=1e-7)
     spec["pflow_tol"] = 1e-12
     out = andes_env.run_oracle(spec, tmp_path / "andes")
     assert bool(out["converged"]), out["stderr"][-2000:]
-    order = [int(np.flatnonzero(out["gen_bus"] == b)[0]) for b in sim.dyn.bus]
+    # the same machine by bus and PSS/E id (NPCC has two units on a bus)
+    theirs = list(zip(out["gen_bus"].tolist(), map(machine_id, out["gen_id"]), strict=True))
+    sources = psse_raw.generator_sources(raw)
+    order = [theirs.index((sources[g].bus, machine_id(sources[g].id)))
+             for g in sim.dyn.gen_rows]
     rows = np.array([np.flatnonzero(np.abs(out["t"] - tk) <= 1e-6)[-1] for tk in run.t[1:]])
     omega_a, delta_a = out["omega"][rows][:, order] - 1.0, out["delta"][rows][:, order]
     omega_pu = run.omega[1:] / OMEGA_S
@@ -304,6 +319,44 @@ def test_kundur_full_dyr_with_exdc2_equals_andes(andes_cases, tmp_path):
     assert 0.5 < t_lim < 0.6
     assert hard["d_omega"][before].max() < 1e-8
     assert hard["d_omega"].max() < 1e-4 and hard["d_angle"].max() < 0.5
+
+
+def npcc_with_one_q_split(andes_cases, tmp_path) -> Path:
+    """NPCC's raw file with its two buses of two units each (23, 54) given equal Q ranges
+    and equal initial QG per bus. Several units on one PV bus share its Q in proportion to
+    their Q ranges here (MATPOWER's rule) while ANDES keeps the raw QG split (its two PV
+    equations on one bus leave the split to its start); with equal ranges and equal QG both
+    split equally, and the machines start in the same state. The network is unchanged: a
+    PV unit's QG is only a start, and the limits are not enforced."""
+    lines = (andes_cases / "npcc" / "npcc.raw").read_text().split("\n")
+    for src in psse_raw.generator_sources(andes_cases / "npcc" / "npcc.raw"):
+        if src.bus in (23, 54):
+            fields = lines[src.line - 1].split(",")
+            fields[3] = " 9.8075" if src.bus == 23 else fields[3]  # QG: their mean
+            fields[4], fields[5] = " 999.0", " -999.0"  # QT, QB
+            lines[src.line - 1] = ",".join(fields)
+    path = tmp_path / "npcc_one_q_split.raw"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def test_npcc_dyr_with_gencls_and_ieeex1_equals_andes(andes_cases, tmp_path):
+    """NPCC's whole dyr (27 GENROU, 21 GENCLS, 24 IEEEX1, 29 TGOV1) with a fault that keeps
+    the IEEEX1 regulators off their V_T-scaled limits, and its machines and governors alone
+    (IEEEX1 left out) through a severe fault: within 1e-5 pu and 0.01 deg of ANDES. ANDES's
+    Newton at 1e-8 (at 1e-10 it stalls at 1.6e-8 in the fault step)."""
+    raw = npcc_with_one_q_split(andes_cases, tmp_path)
+    models = {"GENROU", "GENCLS", "TGOV1", "IEEEX1"}
+    whole = dyr_run_against_andes(andes_cases, tmp_path / "whole", "npcc", "npcc_full.dyr",
+                                  models, 30, 0.6, raw=raw, andes_tol=1e-8)
+    assert first_regulator_limit(whole["scenario"]) == np.inf
+    assert whole["omega_max"] > 2e-4 and whole["swing_deg"] > 2
+    assert whole["d_omega"].max() < 1e-5 and whole["d_angle"].max() < 0.01
+    machines = dyr_run_against_andes(andes_cases, tmp_path / "machines", "npcc",
+                                     "npcc_full.dyr", models - {"IEEEX1"}, 30, 0.01, raw=raw,
+                                     andes_tol=1e-8)
+    assert machines["omega_max"] > 1e-3 and machines["swing_deg"] > 10
+    assert machines["d_omega"].max() < 1e-5 and machines["d_angle"].max() < 0.01
 
 
 # ----------------------------------------------------------------- small files, no oracle

@@ -104,8 +104,8 @@ def test_dyr_dynamics_refuse_what_they_do_not_simulate(tmp_path):
     assert sim.model.genrou
     case = load_case(tmp_path / "small.raw")
     (tmp_path / "small.dyr").write_text(f"1 {GENROU}")
-    with pytest.raises(DynamicsError, match=r"no GENROU record for the unit\(s\) at bus\(es\) "
-                       r"\[3\]"):
+    with pytest.raises(DynamicsError, match=r"no GENROU or GENCLS record for the unit\(s\) "
+                       r"at bus\(es\) \[3\]"):
         load_dynamics(tmp_path / "small.dyr", case)
     (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}2 {TGOV1}")
     with pytest.raises(CaseFileError, match=r"small\.dyr:3: TGOV1 at bus 2 id 1: no such "
@@ -145,3 +145,37 @@ def test_aec_runs_closed_loop_on_genrou_machines_with_their_own_flux(tmp_path):
     assert run.diverged is None
     assert np.max(np.abs(run.u)) > 1e-3  # the controllers act
     assert not np.allclose(run.omega / OMEGA_S, base.omega / OMEGA_S, atol=1e-6)
+
+
+def test_gencls_units_beside_genrou_stand_still_in_their_flux(tmp_path):
+    """A GENCLS (constant E' behind r_a + j x'_d, x'_d the raw's ZSORCE X) as GENROU's
+    classical unit: steady at the start, exact Jacobian, its E'_q and E'_d constant through
+    a fault; an exciter on it is refused."""
+    sc = load_scenario(write_case(tmp_path, f"1 {GENROU}3 'GENCLS' 1 4.0 0.0 /\n1 {TGOV1}"
+                                  f"1 'IEEEX1'{DC_EXCITER}"))
+    sim = Simulator(sc)
+    assert sim.dyn.unit_type == ["GENROU", "GENCLS"]
+    assert sim.initial_mismatch < 1e-10
+    m = sim.m
+    e0 = sim.x[[2 * m + 1, 3 * m + 1]].copy()
+    assert e0[0] == 0.0 and e0[1] > 0.5
+    model = sim.model
+    rng = np.random.default_rng(5)
+    x = sim.x + 1e-2 * rng.standard_normal(model.nx)
+    x[2 * m + 1] = 0.0  # a classical unit's e'_d is 0
+    y = sim.y + 1e-2 * rng.standard_normal(model.ny)
+    jac = model.jacobian(x, y).toarray()
+    z = np.concatenate([x, y])
+
+    def res(v):
+        return np.concatenate(model.residual(v[:model.nx], v[model.nx:]))
+    num = np.column_stack([(res(z + e) - res(z - e)) / 2e-6 for e in np.eye(len(z)) * 1e-6])
+    assert np.max(np.abs(jac - num)) < 1e-6 * max(1.0, np.max(np.abs(jac)))
+    for _ in range(60):
+        sim.advance(np.zeros(m))
+    assert np.max(np.abs(sim.x[[2 * m + 1, 3 * m + 1]] - e0)) < 1e-12
+    assert abs(sim.x[m + 1]) > 1e-3  # it swings
+    (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 'GENCLS' 1 4.0 0.0 /\n"
+                                        f"3 'IEEEX1'{DC_EXCITER}")
+    with pytest.raises(DynamicsError, match="on a GENCLS unit"):
+        load_dynamics(tmp_path / "small.dyr", load_case(tmp_path / "small.raw"))
