@@ -9,7 +9,7 @@ Values given on a unit override those of its `type`. Reactances in pu and H (MW*
 (pu/pu) on the unit's `mva` base; time constants in s.
 
 A PSS/E dyr file (a `.dyr` path, with the raw case it goes with) is read instead by
-load_dyr_dynamics: GENROU and GENCLS machines (spm_sim.genrou), IEEEX1 and EXDC2 exciters
+load_dyr_dynamics: GENROU and GENCLS machines (spm_sim.genrou), IEEEX1, EXDC2, EXST1 exciters
 (spm_sim.exciters, DC1C banks with ANDES's variations) and TGOV1 governors
 (spm_sim.governors), their parameters mapped as ANDES's dyr reader maps them
 (andes/io/psse-dyr.yaml: x''_q = x''_d, r_a = the raw generator's ZSORCE R, M = 2H,
@@ -229,6 +229,8 @@ GENROU_FIELDS = ("Td10", "Td20", "Tq10", "Tq20", "H", "D", "xd", "xq", "xd1", "x
 # IEEEX1 and EXDC2 records in the DC1C bank's names (their Switch ignored, as ANDES does)
 DC_EXCITER_FIELDS = ("T_R", "K_A", "T_A", "T_B", "T_C", "V_RMAX", "V_RMIN", "K_E", "T_E",
                      "K_F", "T_F", "Switch", "E_1", "S_E1", "E_2", "S_E2")
+EXST1_FIELDS = ("T_R", "V_IMAX", "V_IMIN", "T_C", "T_B", "K_A", "T_A", "V_RMAX", "V_RMIN",
+                "K_C", "K_F", "T_F")
 GENCLS_FIELDS = ("H", "D")  # x'_d and r_a: the raw generator's ZSORCE (ANDES: xd1 = xs)
 
 
@@ -268,8 +270,9 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
                                 f"such generator in {case.path}")
         table, fields = {"GENROU": (machines, GENROU_FIELDS),
                          "GENCLS": (machines, GENCLS_FIELDS),
-                         "TGOV1": (governors, TGOV1_FIELDS)}.get(model,
-                                                                 (exciters, DC_EXCITER_FIELDS))
+                         "TGOV1": (governors, TGOV1_FIELDS),
+                         "EXST1": (exciters, EXST1_FIELDS)}.get(model,
+                                                                (exciters, DC_EXCITER_FIELDS))
         if row in table:
             raise CaseFileError(path, rec.line, f"a second {table[row]['model']} for the "
                                 f"unit at bus {rec.bus} id {rec.id} ({model})")
@@ -331,8 +334,8 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         gen_rows=online.copy(), bus=case.gen["GEN_BUS"][online].astype(int), mva=mva,
         xd=gr.xd, xq=gr.xq, xd_p=gr.xd1, xq_p=gr.xq1, Td0_p=gr.Td10, Tq0_p=gr.Tq10,
         H=gr.H, D=gr.D, exciter=[e["model"] if e else "none" for e in exc],
-        exciter_params=[{k: e[k] for k in DC_EXCITER_FIELDS if k != "Switch"} if e else {}
-                        for e in exc],
+        exciter_params=[{k: v for k, v in e.items() if k not in ("Switch", "line", "model")}
+                        if e else {} for e in exc],
         unit_type=[machines[g]["model"] for g in rows], source=path, genrou=gr,
         governor_units=gov_units,
         tgov1=tgov1)

@@ -267,8 +267,8 @@ def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str,
 
 
 # (case, its dyr, fault bus, the models kept): IEEE 14's GENROU have saturation (S(1.0) =
-# 0.09), Kundur's not; WECC's GENCLS file (29 classical units)
-DYR_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4, ("GENROU", "TGOV1")),
+# 0.09), Kundur's not, its unit at bus 2 an EXST1; WECC's GENCLS file (29 classical units)
+DYR_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4, ("GENROU", "TGOV1", "EXST1")),
                     ("kundur", "kundur_full.dyr", 8, ("GENROU", "TGOV1")),
                     ("wecc", "wecc_gencls.dyr", 10, ("GENCLS",)))
 
@@ -276,8 +276,9 @@ DYR_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4, ("GENROU", "TGOV1")),
 @pytest.mark.parametrize(("name", "dyr_name", "bus", "models"), DYR_ORACLE_CASES)
 def test_genrou_gencls_tgov1_dyr_equals_andes(name, dyr_name, bus, models, andes_cases,
                                               tmp_path):
-    """Machines and TGOV1 only (the exciters, stabilizers and IEEEG1 governors left out of
-    the file both tools read: E_fd and the IEEEG1 units' τ_m stay constant in both)."""
+    """Machines, TGOV1 and EXST1 (the other exciters, the stabilizers and IEEEG1 governors
+    left out of the file both tools read: those units' E_fd and τ_m stay constant in
+    both)."""
     r = dyr_run_against_andes(andes_cases, tmp_path, name, dyr_name, set(models), bus, 0.01)
     # the run moves well beyond the tolerances: the comparison means something
     assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10

@@ -179,3 +179,35 @@ def test_gencls_units_beside_genrou_stand_still_in_their_flux(tmp_path):
                                         f"3 'IEEEX1'{DC_EXCITER}")
     with pytest.raises(DynamicsError, match="on a GENCLS unit"):
         load_dynamics(tmp_path / "small.dyr", load_case(tmp_path / "small.raw"))
+
+
+def test_exst1_from_a_dyr_steady_with_an_exact_jacobian(tmp_path):
+    """EXST1 (spm_sim/exciters/exst1.py) with and without its transducer and lead-lag
+    states: steady at the start, the Jacobian equals central differences."""
+    # TR VIMAX VIMIN TC TB KA TA VRMAX VRMIN KC KF TF
+    with_states = " 1 0.02 99 -99 0.01 0.02 50 0.02 9999 -9999 0.0 0.01 1.0 /\n"
+    without = " 1 0.0 99 -99 0.0 0.0 50 0.02 9999 -9999 0.0 0.01 1.0 /\n"
+    sc = load_scenario(write_case(tmp_path, f"1 {GENROU}3 {GENROU}1 'EXST1'{with_states}"
+                                  f"3 'EXST1'{without}"))
+    sim = Simulator(sc)
+    model = sim.model
+    (grp,) = model.groups
+    assert grp.bank.KIND == "EXST1" and grp.bank.n_states == 4 + 2
+    assert sim.initial_mismatch < 1e-10
+    rng = np.random.default_rng(7)
+    x = sim.x + 1e-2 * rng.standard_normal(model.nx)
+    y = sim.y + 1e-2 * rng.standard_normal(model.ny)
+    model.u = 1e-2 * rng.standard_normal(2)
+    jac = model.jacobian(x, y).toarray()
+    z = np.concatenate([x, y])
+
+    def res(v):
+        return np.concatenate(model.residual(v[:model.nx], v[model.nx:]))
+    num = np.column_stack([(res(z + e) - res(z - e)) / 2e-6 for e in np.eye(len(z)) * 1e-6])
+    assert np.max(np.abs(jac - num)) < 1e-6 * max(1.0, np.max(np.abs(jac)))
+    doc = yaml.safe_load((tmp_path / "s.yaml").read_text())
+    (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}1 'EXST1'"
+                                        + with_states.replace(" 0.0 0.01 1.0", " 0.1 0.01 1.0"))
+    with pytest.raises(ValueError, match="K_C != 0 is not simulated"):
+        Simulator(load_scenario(tmp_path / "s.yaml"))
+    assert doc["dynamics"] == "dyr"

@@ -9,7 +9,8 @@ names, ``state_index(i, name)`` one global index.
 ``make_exciter_bank(kind, params_list, **options)`` builds one bank (one module per model
 family, as in ANDES: ``dc1c``, ``ac4c``; what they share in ``common``). PSS/E IEEEX1 and
 EXDC2 (from dyr files) are DC1C banks with ANDES's variations (``dc1c.IEEEX1Bank``,
-``dc1c.EXDC2Bank``: K_E as given, V_T-scaled V_R limits, speed times E_FD out).
+``dc1c.EXDC2Bank``: K_E as given, V_T-scaled V_R limits, speed times E_FD out); PSS/E EXST1
+as ANDES defines it is ``exst1.EXST1Bank``.
 
 Inputs per unit: terminal voltage V_T (pu), supplementary signal u at the AVR summing junction
 (error = V_REF + u - V_C, paper Remark 4) and field current I_FD (AC4C's K_C term only).
@@ -62,14 +63,16 @@ from scipy.optimize import brentq
 from .ac4c import AC4C_DEFAULTS, AC4CBank
 from .common import ExciterBankBase, ExciterInitError, Saturation
 from .dc1c import DC1C_DEFAULTS, DC1CBank, EXDC2Bank, IEEEX1Bank
+from .exst1 import EXST1Bank
 
-__all__ = ["AC4C_DEFAULTS", "DC1C_DEFAULTS", "AC4CBank", "DC1CBank", "EXDC2Bank", "ExciterBank",
-           "ExciterBankBase", "ExciterInitError", "IEEEX1Bank", "Saturation",
+__all__ = ["AC4C_DEFAULTS", "DC1C_DEFAULTS", "AC4CBank", "DC1CBank", "EXDC2Bank", "EXST1Bank",
+           "ExciterBank", "ExciterBankBase", "ExciterInitError", "IEEEX1Bank", "Saturation",
            "field_voltage_limits", "make_exciter_bank"]
 
-ExciterBank = DC1CBank | AC4CBank
+ExciterBank = DC1CBank | AC4CBank | EXST1Bank
 BANKS: dict[str, type[ExciterBank]] = {"DC1C": DC1CBank, "AC4C": AC4CBank,
-                                       "IEEEX1": IEEEX1Bank, "EXDC2": EXDC2Bank}
+                                       "IEEEX1": IEEEX1Bank, "EXDC2": EXDC2Bank,
+                                       "EXST1": EXST1Bank}
 
 
 def make_exciter_bank(kind: str, params_list: Sequence[Mapping[str, float]],
@@ -98,7 +101,7 @@ def field_voltage_limits(kind: str, params: Mapping[str, float], efd0: float
         return float("nan"), float("nan")
     bank = make_exciter_bank(kind, [params])
     p = {k: float(v[0]) for k, v in bank.params.items()}
-    if isinstance(bank, AC4CBank):
+    if isinstance(bank, AC4CBank | EXST1Bank):  # E_FD is the regulator's limited output
         return p["V_RMIN"], p["V_RMAX"]
     bank.initialize(np.array([efd0]), np.array([1.0]))
     k_e = float(bank.ke[0])
