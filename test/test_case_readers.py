@@ -121,7 +121,7 @@ def test_case118_from_the_m_file_equals_the_csv_tables(andes_cases):
 def test_shipped_dyr_models_are_listed_and_others_refused(andes_cases):
     npcc = load_case(CaseSpec(str(andes_cases / "npcc/npcc.raw"),
                               str(andes_cases / "npcc/npcc_full.dyr")))
-    assert "GENROU x27" in npcc.notes[-1] and "not yet simulated" in npcc.notes[-1]
+    assert "GENROU x27" in npcc.notes[-1] and "dynamics: dyr" in npcc.notes[-1]
     # ANDES's own "Line 'Toggle' ..." record in its IEEE 14 dyr is not a PSS/E model record
     with pytest.raises(UnsupportedRecordError, match=r"Toggle.*ieee14\.dyr:\d+"):
         load_case(CaseSpec(str(andes_cases / "ieee14/ieee14.raw"),
@@ -191,6 +191,175 @@ def test_kundur_gencls_runs_offline_and_equals_andes(andes_cases, tmp_path):
     # the run moves well beyond the tolerances: the comparison means something
     assert np.max(np.abs(omega_pu)) > 1e-3 and np.rad2deg(np.ptp(rel, axis=0)).max() > 10
     assert d_omega < 1e-5 and d_angle < 0.01
+
+
+# ------------------------------ GENROU and TGOV1 from ANDES's dyr files, against ANDES itself
+def write_dyr_subset(records, models: set[str], path: Path) -> list[str]:
+    """A dyr file of the records of `models` only (the same file for both tools); the models
+    left out, as 'MODEL@bus'."""
+    kept = [r for r in records if r.bus is not None and r.model.upper() in models]
+    path.write_text("".join(f"{r.bus} '{r.model}' {r.id} {' '.join(r.params)} /\n"
+                            for r in kept))
+    return [f"{r.model}@{r.bus}" for r in records if r not in kept]
+
+
+def machine_id(value) -> str:
+    """A PSS/E machine id as both tools spell it ('1', '1 ', ANDES's '1.0')."""
+    text = str(value).strip().strip("'").strip()
+    try:
+        number = float(text)
+    except ValueError:
+        return text
+    return str(int(number)) if number.is_integer() else text
+
+
+def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str,
+                          models: set[str], bus: int, x_fault: float, raw: Path | None = None,
+                          andes_tol: float = 1e-10) -> dict:
+    """ANDES's raw file (or `raw`) and the `models` records of its dyr with `dynamics: dyr`:
+    a 0.1 s bus fault (reactance x_fault), 5 s at h = 0.01 s, the implicit trapezoid in both
+    tools; ANDES reads the same files with its own parsers and dyr mapping
+    (scripts/andes_oracle.build_from_files). The differences per sample, and our run."""
+    andes_env = load_script("andes_env")
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    raw = raw or andes_cases / name / f"{name}.raw"
+    dyr = tmp_path / f"{name}_subset.dyr"
+    left_out = write_dyr_subset(read_dyr(andes_cases / name / dyr_name), models, dyr)
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump({
+        "name": f"{name}_dyr_fault{bus}", "case": {"raw": str(raw), "dyr": str(dyr)},
+        "dynamics": "dyr", "load_model": {"kind": "impedance"}, "h": 0.01,
+        "dt_control": 0.01, "t_end": 5.0, "controllers": {"default": "none"},
+        "solver": {"tol": 1e-10},
+        "events": [{"t": 0.5, "kind": "bus_fault", "bus": bus, "r": 0.0, "x": x_fault},
+                   {"t": 0.6, "kind": "fault_clear", "bus": bus}]}))
+    sc = load_scenario(tmp_path / "s.yaml")
+    assert sc.machine_model == "genrou"
+    sim = Simulator(sc)
+    assert sim.initial_mismatch < 1e-10  # ANDES's initialization is a steady state here too
+    run = run_offline(sc)
+    assert run.diverged is None
+    spec = andes_env.files_spec(raw, dyr, sim.case, sc.events, sc.h, sc.t_end,
+                                load_model=sc.load_model, tol=andes_tol, max_iter=30, honest=1,
+                                event_eps=1e-7)
+    spec["pflow_tol"] = 1e-12
+    out = andes_env.run_oracle(spec, tmp_path / "andes")
+    assert bool(out["converged"]), out["stderr"][-2000:]
+    # the same machine by bus and PSS/E id (NPCC has two units on a bus)
+    theirs = list(zip(out["gen_bus"].tolist(), map(machine_id, out["gen_id"]), strict=True))
+    sources = psse_raw.generator_sources(raw)
+    order = [theirs.index((sources[g].bus, machine_id(sources[g].id)))
+             for g in sim.dyn.gen_rows]
+    rows = np.array([np.flatnonzero(np.abs(out["t"] - tk) <= 1e-6)[-1] for tk in run.t[1:]])
+    omega_a, delta_a = out["omega"][rows][:, order] - 1.0, out["delta"][rows][:, order]
+    omega_pu = run.omega[1:] / OMEGA_S
+    rel, rel_a = run.delta[1:] - run.delta[1:, :1], delta_a - delta_a[:, :1]
+    d_omega = np.max(np.abs(omega_pu - omega_a), axis=1)
+    d_angle = np.rad2deg(np.max(np.abs(rel - rel_a), axis=1))
+    d_init = np.max(np.abs(out["delta0"][order] - sim.init.delta))
+    print(f"{name} {'+'.join(sorted(models))} ({len(sim.dyn)} machines; left out "
+          f"{', '.join(left_out)}), fault x = {x_fault}: max |d omega| {d_omega.max():.1e} pu, "
+          f"max |d(delta_j - delta_1)| {d_angle.max():.1e} deg, initial |d delta| "
+          f"{d_init:.1e} rad")  # docs/cases.md quotes these (-s)
+    assert d_init < 1e-9
+    return {"t": run.t[1:], "d_omega": d_omega, "d_angle": d_angle,
+            "omega_max": np.max(np.abs(omega_pu)),
+            "swing_deg": np.rad2deg(np.ptp(rel, axis=0)).max(), "scenario": sc}
+
+
+# (case, its dyr, fault bus, the models kept): IEEE 14's GENROU have saturation (S(1.0) =
+# 0.09), Kundur's not, its unit at bus 2 an EXST1; WECC's GENCLS file (29 classical units)
+DYR_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4, ("GENROU", "TGOV1", "EXST1")),
+                    ("kundur", "kundur_full.dyr", 8, ("GENROU", "TGOV1")),
+                    ("wecc", "wecc_gencls.dyr", 10, ("GENCLS",)))
+
+
+@pytest.mark.parametrize(("name", "dyr_name", "bus", "models"), DYR_ORACLE_CASES)
+def test_genrou_gencls_tgov1_dyr_equals_andes(name, dyr_name, bus, models, andes_cases,
+                                              tmp_path):
+    """Machines, TGOV1 and EXST1 (the other exciters, the stabilizers and IEEEG1 governors
+    left out of the file both tools read: those units' E_fd and τ_m stay constant in
+    both)."""
+    r = dyr_run_against_andes(andes_cases, tmp_path, name, dyr_name, set(models), bus, 0.01)
+    # the run moves well beyond the tolerances: the comparison means something
+    assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10
+    assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01
+
+
+def first_regulator_limit(sc) -> float:
+    """The first sample time at which an exciter's V_R sits at one of its limits."""
+    sim = Simulator(sc)
+    while not sim.done:
+        sim.advance(np.zeros(sim.m))
+        for grp in sim.model.groups:
+            b = grp.bank
+            lo, hi = b.box_limits(None, np.hypot(*sim.model.terminal(sim.y))[grp.units])
+            idx = [grp.offset + b.state_index(i, "V_R") for i in range(b.n_units)]
+            loc = [b.state_index(i, "V_R") for i in range(b.n_units)]
+            if np.any((sim.x[idx] >= hi[loc]) | (sim.x[idx] <= lo[loc])):
+                return sim.t
+    return np.inf
+
+
+def test_kundur_full_dyr_with_exdc2_equals_andes(andes_cases, tmp_path):
+    """Kundur's whole dyr (GENROU, EXDC2, TGOV1). A fault that keeps the EXDC2 regulators off
+    their limits: within 1e-5 pu and 0.01 deg of ANDES. A severe fault drives V_R to its
+    anti-windup limit: equal to 1e-8 pu until then; after, a remaining difference with a
+    known cause (docs/cases.md: in the step where the limit engages ANDES's AntiWindup
+    resets V_R after the exciter's other equations have used its unclamped iterate), held
+    here at the size measured."""
+    models = {"GENROU", "EXDC2", "TGOV1"}
+    mild = dyr_run_against_andes(andes_cases, tmp_path / "mild", "kundur", "kundur_full.dyr",
+                                 models, 8, 0.3)
+    assert first_regulator_limit(mild["scenario"]) == np.inf
+    assert mild["omega_max"] > 5e-4 and mild["swing_deg"] > 3
+    assert mild["d_omega"].max() < 1e-5 and mild["d_angle"].max() < 0.01
+    hard = dyr_run_against_andes(andes_cases, tmp_path / "hard", "kundur", "kundur_full.dyr",
+                                 models, 8, 0.01)
+    t_lim = first_regulator_limit(hard["scenario"])
+    before = hard["t"] < t_lim - 1e-9
+    print(f"kundur EXDC2 at its limit from t = {t_lim:.2f} s; before: max |d omega| "
+          f"{hard['d_omega'][before].max():.1e} pu")
+    assert 0.5 < t_lim < 0.6
+    assert hard["d_omega"][before].max() < 1e-8
+    assert hard["d_omega"].max() < 1e-4 and hard["d_angle"].max() < 0.5
+
+
+def npcc_with_one_q_split(andes_cases, tmp_path) -> Path:
+    """NPCC's raw file with its two buses of two units each (23, 54) given equal Q ranges
+    and equal initial QG per bus. Several units on one PV bus share its Q in proportion to
+    their Q ranges here (MATPOWER's rule) while ANDES keeps the raw QG split (its two PV
+    equations on one bus leave the split to its start); with equal ranges and equal QG both
+    split equally, and the machines start in the same state. The network is unchanged: a
+    PV unit's QG is only a start, and the limits are not enforced."""
+    lines = (andes_cases / "npcc" / "npcc.raw").read_text().split("\n")
+    for src in psse_raw.generator_sources(andes_cases / "npcc" / "npcc.raw"):
+        if src.bus in (23, 54):
+            fields = lines[src.line - 1].split(",")
+            fields[3] = " 9.8075" if src.bus == 23 else fields[3]  # QG: their mean
+            fields[4], fields[5] = " 999.0", " -999.0"  # QT, QB
+            lines[src.line - 1] = ",".join(fields)
+    path = tmp_path / "npcc_one_q_split.raw"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def test_npcc_dyr_with_gencls_and_ieeex1_equals_andes(andes_cases, tmp_path):
+    """NPCC's whole dyr (27 GENROU, 21 GENCLS, 24 IEEEX1, 29 TGOV1) with a fault that keeps
+    the IEEEX1 regulators off their V_T-scaled limits, and its machines and governors alone
+    (IEEEX1 left out) through a severe fault: within 1e-5 pu and 0.01 deg of ANDES. ANDES's
+    Newton at 1e-8 (at 1e-10 it stalls at 1.6e-8 in the fault step)."""
+    raw = npcc_with_one_q_split(andes_cases, tmp_path)
+    models = {"GENROU", "GENCLS", "TGOV1", "IEEEX1"}
+    whole = dyr_run_against_andes(andes_cases, tmp_path / "whole", "npcc", "npcc_full.dyr",
+                                  models, 30, 0.6, raw=raw, andes_tol=1e-8)
+    assert first_regulator_limit(whole["scenario"]) == np.inf
+    assert whole["omega_max"] > 2e-4 and whole["swing_deg"] > 2
+    assert whole["d_omega"].max() < 1e-5 and whole["d_angle"].max() < 0.01
+    machines = dyr_run_against_andes(andes_cases, tmp_path / "machines", "npcc",
+                                     "npcc_full.dyr", models - {"IEEEX1"}, 30, 0.01, raw=raw,
+                                     andes_tol=1e-8)
+    assert machines["omega_max"] > 1e-3 and machines["swing_deg"] > 10
+    assert machines["d_omega"].max() < 1e-5 and machines["d_angle"].max() < 0.01
 
 
 # ----------------------------------------------------------------- small files, no oracle
