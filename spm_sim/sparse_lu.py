@@ -54,6 +54,14 @@ def resolve_backend(name: str) -> str:
     return name
 
 
+def _kvxopt() -> tuple:
+    """kvxopt's KLU and matrix types, imported only when a run uses KLU (the package is
+    GPL-3.0+ and optional: the product runs without it)."""
+    from kvxopt import klu, matrix, spmatrix
+
+    return klu, matrix, spmatrix
+
+
 class SparseLU:
     """Factor square CSC matrices one after another and solve with the latest factor.
 
@@ -63,6 +71,8 @@ class SparseLU:
 
     def __init__(self, backend: str = DEFAULT_BACKEND):
         self.backend = resolve_backend(backend)
+        if self.backend == "klu":
+            self._klu, self._matrix, self._spmatrix = _kvxopt()
         self._superlu = None
         self._klu_pattern: tuple[np.ndarray, np.ndarray] | None = None
         self._klu_matrix = None
@@ -80,16 +90,12 @@ class SparseLU:
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         if self.backend == "klu":
-            from kvxopt import klu, matrix
-
-            rhs = matrix(b)
-            klu.solve(self._klu_matrix, self._klu_symbolic, self._klu_numeric, rhs)
+            rhs = self._matrix(b)
+            self._klu.solve(self._klu_matrix, self._klu_symbolic, self._klu_numeric, rhs)
             return np.array(rhs).reshape(-1)
         return self._superlu.solve(b)
 
     def _factor_klu(self, a: sp.csc_matrix) -> None:
-        from kvxopt import klu
-
         if not a.has_sorted_indices:
             a = a.sorted_indices()
         pat = self._klu_pattern
@@ -98,22 +104,20 @@ class SparseLU:
                 and np.array_equal(pat[1], a.indptr))):
             self._new_klu_pattern(a)
         else:
-            from kvxopt import matrix
-
-            self._klu_matrix.V = matrix(a.data)
+            self._klu_matrix.V = self._matrix(a.data)
         try:
-            self._klu_numeric = klu.numeric(self._klu_matrix, self._klu_symbolic)
+            self._klu_numeric = self._klu.numeric(self._klu_matrix, self._klu_symbolic)
         except ArithmeticError as exc:  # kvxopt: "singular matrix"
             raise SingularMatrixError(str(exc)) from exc
 
     def _new_klu_pattern(self, a: sp.csc_matrix) -> None:
-        from kvxopt import klu, matrix, spmatrix
-
+        matrix = self._matrix
         n = a.shape[0]
         cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(a.indptr))
-        mat = spmatrix(matrix(a.data), matrix(a.indices.astype(np.int64)), matrix(cols), (n, n))
+        mat = self._spmatrix(matrix(a.data), matrix(a.indices.astype(np.int64)), matrix(cols),
+                             (n, n))
         if len(mat.V) != a.nnz:  # kvxopt sums duplicates: a.data would no longer map onto V
             raise ValueError("sparse LU: the matrix has duplicate entries")
         self._klu_matrix = mat
-        self._klu_symbolic = klu.symbolic(mat)
+        self._klu_symbolic = self._klu.symbolic(mat)
         self._klu_pattern = (a.indices, a.indptr)

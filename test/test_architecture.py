@@ -26,7 +26,9 @@ ROS_MODULES = ("rclpy", "rosgraph_msgs", "spm_msgs", "std_msgs", "builtin_interf
                "rcl_interfaces", "rosidl_runtime_py")
 # (module, imported name) pairs allowed inside a function, with the reason
 LAZY_IMPORTS = {("spm_analysis.mcap_reader", "rosbags.typesys"):
-                "rosbags is a test-only dependency, loaded only for decoder='rosbags'"}
+                "rosbags is a test-only dependency, loaded only for decoder='rosbags'",
+                ("spm_sim.sparse_lu", "kvxopt"):
+                "kvxopt (GPL-3.0+) is optional, loaded only when a run factors with KLU"}
 MAX_LINES = 500
 
 
