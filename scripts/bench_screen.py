@@ -10,8 +10,8 @@ Usage (from the product's venv):
 1. Offline speed: one contingency (default n-1:89-92:1: a fault at bus 89 cleared after
    100 ms by tripping 89-92) to 10 s, h = 10 ms, in the offline closed loop with the IEEE
    exciters (kind none), the AEC and the RNC: simulated seconds per CPU second of the whole
-   run (set-up included), with the default sparse LU (SuperLU) and, when kvxopt is
-   installed, with KLU (spm_sim.sparse_lu). Beside it ANDES 2.0.0's time-domain run of
+   run (set-up included), with the default sparse LU (KLU where kvxopt is installed) and
+   with SuperLU beside it (spm_sim.sparse_lu). Beside it ANDES 2.0.0's time-domain run of
    the same contingency on the same case and h, best of --repeat as well (54 GENROU with
    the product's data, IEEEX1 / EXAC4: see scripts/bench_simulator.py for the model
    mapping), its TDS CPU only (its import, build, power flow and initialization printed
@@ -57,7 +57,7 @@ from spm_sim.contingencies import contingency_set  # noqa: E402
 from spm_sim.paths import config_dir  # noqa: E402
 from spm_sim.scenario import load_scenario  # noqa: E402
 from spm_sim.simulator import Simulator  # noqa: E402
-from spm_sim.sparse_lu import klu_available  # noqa: E402
+from spm_sim.sparse_lu import DEFAULT_BACKEND, resolve_backend  # noqa: E402
 
 KINDS = ("none", "aec", "rnc")
 CORES_PROJECTED = 64
@@ -113,8 +113,9 @@ def _andes_once(task: ScreenTask) -> dict[str, float]:
 def engine(tasks: list[ScreenTask]) -> dict[str, Any]:
     """Serial, then a LocalCluster of 1 and of 2 workers. Dask's overhead per task is
     measured inside the 1-worker run, so that the machine's drift between runs does not enter
-    it: (the run's wall time - the sum of the tasks' own wall times) / tasks; the workers'
-    first tasks (a new process's imports and caches) are reported apart."""
+    it: (the run's wall time - the sum of the tasks' own wall times) / tasks. The workers
+    import the product before the run, counted in the cluster's start-up (once per worker);
+    their first tasks (a new process's caches) are reported apart."""
     from distributed import Client, LocalCluster
 
     out: dict[str, Any] = {}
@@ -126,7 +127,10 @@ def engine(tasks: list[ScreenTask]) -> dict[str, Any]:
             t0 = time.perf_counter()
             with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                               host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster, \
-                    Client(cluster):
+                    Client(cluster) as client:
+                # a worker's imports of the product are part of its start-up, once per worker
+                # (reported with it), not a cost of each task
+                client.run(importlib.import_module, "spm_analysis.screen_task")
                 started = time.perf_counter() - t0
                 store = ResultStore(Path(tmp) / f"dask{n}")
                 report = run_tasks(tasks, store, scheduler=cluster.scheduler_address)
@@ -177,15 +181,16 @@ def main() -> int:
     opt = ScreenOptions()
     figures: dict[str, Any] = {"contingency": c.id}
     task_of = {k: ScreenTask(base, c, k, params, opt) for k in KINDS}
-    backends = ["superlu", *(["klu"] if klu_available() else [])]
-    for linear in backends:  # the default LU first, then the optional KLU (spm_sim.sparse_lu)
-        key = "offline" if linear == "superlu" else f"offline_{linear}"
+    default = resolve_backend(DEFAULT_BACKEND)  # KLU where kvxopt is installed
+    backends = [default, *(["superlu"] if default != "superlu" else [])]
+    for linear in backends:  # "offline": the default LU; the other beside it
+        key = "offline" if linear == default else f"offline_{linear}"
         figures[key] = offline_speed(task_of, args.repeat, linear)
     print(f"Offline, {c.id}, {opt.t_end:g} s at h = {base.h * 1e3:g} ms "
           f"(simulated s per CPU s, whole run, best of {args.repeat}):")
     print("  kind  " + "".join(f"{b:>16s}" for b in backends))
     for kind in KINDS:
-        cells = [figures["offline" if b == "superlu" else f"offline_{b}"][kind] for b in backends]
+        cells = [figures["offline" if b == default else f"offline_{b}"][kind] for b in backends]
         print(f"  {kind:5s} " + "".join(f"{f['per_cpu_s']:8.2f} ({f['cpu_s']:.2f} s)"
                                         for f in cells))
     if not args.skip_andes:
@@ -194,7 +199,7 @@ def main() -> int:
         print(f"  ANDES {a['per_cpu_s']:6.2f}  ({a['tds_cpu_s']:.2f} s CPU of its TDS, best of "
               f"{args.repeat}; set-up {a['setup_s']:.2f} s apart; converged {a['converged']})")
         for b in backends:
-            key = "offline" if b == "superlu" else f"offline_{b}"
+            key = "offline" if b == default else f"offline_{b}"
             ratio = figures[key]["none"]["per_cpu_s"] / a["per_cpu_s"]
             print(f"  IEEE exciters ({b}) / ANDES: x {ratio:.2f}")
     if not args.skip_engine:
