@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
@@ -25,6 +26,7 @@ from spm_sim.sensors import undelivered_input
 # The recording's batch (RunRecording): a lockstep step records about 115 messages (54
 # measurements, 54 commands, the snapshot, /grid/status, /clock, the statuses that came).
 FLUSH_MESSAGES = 1024
+LAG_PERCENTILES = {"p50": 50.0, "p99": 99.0, "p99.9": 99.9}  # realtime: Pacing.summary
 
 
 class Verdict(Enum):
@@ -305,18 +307,31 @@ class CommandBoard:
 
 @dataclass
 class Pacing:
-    """Realtime mode: how far behind the wall clock the steps started."""
+    """Realtime mode: how far behind the wall clock each step started (its lag)."""
 
     period_s: float
     overruns: int = 0  # steps that started a whole period (or more) late
     max_lag_s: float = 0.0
+    # every step's lag, for its distribution (8 bytes a step: 2.9 MB for an hour at 100 Hz)
+    lags_s: array = field(default_factory=lambda: array("d"))
 
     def started(self, lag_s: float) -> None:
         self.max_lag_s = max(self.max_lag_s, lag_s)
         self.overruns += lag_s >= self.period_s
+        self.lags_s.append(lag_s)
+
+    def percentiles_ms(self) -> dict[str, float]:
+        """p50, p99, p99.9 and max of the steps' lags, ms (zeros before the first step)."""
+        if not self.lags_s:
+            return dict.fromkeys(LAG_PERCENTILES, 0.0) | {"max": 0.0}
+        lags = 1e3 * np.frombuffer(self.lags_s, dtype=float)
+        out = {name: float(np.percentile(lags, q)) for name, q in LAG_PERCENTILES.items()}
+        return out | {"max": float(lags.max())}
 
     def summary(self) -> str:
-        return f"realtime: {self.overruns} overruns, max lag {1e3 * self.max_lag_s:.1f} ms"
+        p = self.percentiles_ms()
+        return (f"realtime: {self.overruns} overruns, lag p50 {p['p50']:.2f} ms, p99 "
+                f"{p['p99']:.2f} ms, p99.9 {p['p99.9']:.2f} ms, max lag {p['max']:.1f} ms")
 
 
 class RunRecording:

@@ -271,3 +271,20 @@ def test_in_realtime_mode_a_command_delay_makes_every_command_late(tmp_path):
     assert figures["missed_deadlines"] >= 0.9 * M * figures["steps"]
     recorded = read_run(tmp_path / "late.mcap")
     assert np.abs(recorded.u[-1]).max() > 0  # late commands were applied
+
+
+def test_realtime_pacing_reports_the_lag_distribution():
+    """Pacing's summary (the run's done message) gives the lags' p50, p99, p99.9 and max: a
+    run of 1000 steps with five 40 ms stalls in a 10 ms period has five overruns, a p50 and
+    p99 of its usual lag and a p99.9 and max of the stalls."""
+    from spm_runtime.lockstep import Pacing
+
+    pacing = Pacing(0.01)
+    assert pacing.percentiles_ms() == {"p50": 0.0, "p99": 0.0, "p99.9": 0.0, "max": 0.0}
+    for k in range(1000):
+        pacing.started(0.040 if k % 200 == 0 else 0.0005)
+    p = pacing.percentiles_ms()
+    assert pacing.overruns == 5
+    assert p == pytest.approx({"p50": 0.5, "p99": 0.5, "p99.9": 40.0, "max": 40.0})
+    assert pacing.summary() == ("realtime: 5 overruns, lag p50 0.50 ms, p99 0.50 ms, "
+                                "p99.9 40.00 ms, max lag 40.0 ms")
