@@ -53,7 +53,11 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "test"))  # the protocol client lives with the tests
 
-from bench_runtime import TICK_S, cpu_snapshot, wait_for_text  # noqa: E402  (scripts/)
+from bench_runtime import (  # noqa: E402  (scripts/)
+    cpu_snapshot,
+    threads_cpu_s,
+    wait_for_text,
+)
 from foxglove_client import FoxgloveClient  # noqa: E402
 
 from spm_runtime.dds import free_domain_id  # noqa: E402
@@ -73,20 +77,16 @@ FEED_RE = re.compile(r"live at \S+: (\d+) client\(s\), (\d+) messages forwarded,
 THREADS = (("tokio", "server"),)
 
 
+def simulator_thread_class(pid: int, tid: int, comm: str) -> str:
+    """main, one of THREADS' classes, or other."""
+    if tid == pid:
+        return "main"
+    return next((label for prefix, label in THREADS if comm.startswith(prefix)), "other")
+
+
 def simulator_threads_s(pid: int) -> dict[str, float]:
     """CPU s of the simulator process's live threads, by THREADS class (main, other)."""
-    out: dict[str, float] = {}
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            text = (task / "stat").read_text()
-        except OSError:
-            continue
-        comm = text[text.index("(") + 1:text.rindex(")")]
-        fields = text.rsplit(")", 1)[1].split()
-        cls = "main" if int(task.name) == pid else next(
-            (label for prefix, label in THREADS if comm.startswith(prefix)), "other")
-        out[cls] = out.get(cls, 0.0) + (int(fields[11]) + int(fields[12])) * TICK_S
-    return out
+    return threads_cpu_s(pid, simulator_thread_class)
 
 
 def free_port() -> int:

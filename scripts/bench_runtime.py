@@ -36,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -128,8 +129,10 @@ def thread_class(pid: int, tid: int, comm: str) -> str:
                 "other threads")
 
 
-def threads_cpu_s(pid: int) -> dict[str, float]:
-    """CPU s of a process's live threads by thread class (ended threads are not listed)."""
+def threads_cpu_s(pid: int, classify: Callable[[int, int, str], str] = thread_class
+                  ) -> dict[str, float]:
+    """CPU s of a process's live threads by thread class (``classify(pid, tid, comm)``;
+    ended threads are not listed)."""
     out: dict[str, float] = {}
     try:
         tasks = list(Path(f"/proc/{pid}/task").iterdir())
@@ -142,7 +145,7 @@ def threads_cpu_s(pid: int) -> dict[str, float]:
             continue
         comm = text[text.index("(") + 1:text.rindex(")")]
         fields = text.rsplit(")", 1)[1].split()
-        cls = thread_class(pid, int(task.name), comm)
+        cls = classify(pid, int(task.name), comm)
         out[cls] = out.get(cls, 0.0) + (int(fields[11]) + int(fields[12])) * TICK_S
     return out
 
