@@ -147,6 +147,22 @@ def probe(env: dict[str, str], *args: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def assert_local_information_graph(graph: dict, n_machines: int) -> None:
+    """One controller node per machine, each subscribing to its own machine's measurement
+    and operating point only and publishing its own command and status only (the ROS
+    graph as ros_graph_probe.py prints it)."""
+    controllers = {k: v for k, v in graph.items() if k.endswith("/controller")}
+    assert len(controllers) == n_machines
+    standard_subs = {interface.CLOCK, "/parameter_events"}
+    standard_pubs = {"/rosout", "/parameter_events"}
+    for machine in MachineId.all(n_machines):
+        node = controllers[machine.controller_node]
+        assert set(node["subscriptions"]) - standard_subs == {
+            machine.measurement_topic, machine.operating_point_topic}
+        assert set(node["publishers"]) - standard_pubs == {
+            machine.command_topic, machine.controller_status_topic}
+
+
 def test_local_information_graph_intruder_refused_and_ctrl_c_leaves_a_complete_file(tmp_path):
     out = tmp_path / "long.mcap"
     domain = free_domain_id()
@@ -162,16 +178,7 @@ def test_local_information_graph_intruder_refused_and_ctrl_c_leaves_a_complete_f
         run.send_signal(signal.SIGINT)
         stdout, stderr = run.communicate(timeout=180)
     assert run.returncode == 130, stdout + stderr[-3000:]
-    controllers = {k: v for k, v in graph.items() if k.endswith("/controller")}
-    assert len(controllers) == N_MACHINES
-    standard_subs = {interface.CLOCK, "/parameter_events"}
-    standard_pubs = {"/rosout", "/parameter_events"}
-    for machine in MachineId.all(N_MACHINES):
-        node = controllers[machine.controller_node]
-        assert set(node["subscriptions"]) - standard_subs == {
-            machine.measurement_topic, machine.operating_point_topic}
-        assert set(node["publishers"]) - standard_pubs == {
-            machine.command_topic, machine.controller_status_topic}
+    assert_local_information_graph(graph, N_MACHINES)
     assert intrusion["matched"] >= 1
     # interrupted mid-run, the file is still complete (summary and footer) and readable
     assert out.read_bytes().endswith(MCAP_MAGIC)

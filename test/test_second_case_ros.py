@@ -10,20 +10,18 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from conftest import load_script
-from rosbags.highlevel import AnyReader
+from test_runtime import assert_local_information_graph, read_topic, wait_for_line
 
 from aec_node.closed_loop import run_closed_loop
 from spm_runtime.dds import free_domain_id, observer_environment, processes_in_domain
 from spm_sim import interface
 from spm_sim.case import load_case
-from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
 from spm_sim.scenario import load_scenario
 
@@ -31,21 +29,6 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 HERE = Path(__file__).resolve().parent
 PARAMS = config_dir() / "controllers.yaml"
-
-
-def read_topic(path: Path, topic: str) -> list:
-    with AnyReader([path]) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
-
-
-def wait_for_line(path: Path, text: str, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text(errors="replace"):
-            return True
-        time.sleep(0.2)
-    return False
 
 
 @pytest.fixture(scope="module")
@@ -86,17 +69,8 @@ def test_ieee14_local_information_graph_and_in_process_numbers(ieee14_scenario, 
     assert probe.returncode == 0, probe.stderr
     assert run.returncode == 130, stdout + stderr[-3000:]
     assert processes_in_domain(domain) == []
-    graph = json.loads(probe.stdout.strip().splitlines()[-1])
-    controllers = {k: v for k, v in graph.items() if k.endswith("/controller")}
-    assert len(controllers) == n_machines
-    standard_subs = {interface.CLOCK, "/parameter_events"}
-    standard_pubs = {"/rosout", "/parameter_events"}
-    for machine in MachineId.all(n_machines):
-        node = controllers[machine.controller_node]
-        assert set(node["subscriptions"]) - standard_subs == {
-            machine.measurement_topic, machine.operating_point_topic}
-        assert set(node["publishers"]) - standard_pubs == {
-            machine.command_topic, machine.controller_status_topic}
+    assert_local_information_graph(json.loads(probe.stdout.strip().splitlines()[-1]),
+                                   n_machines)
     # the steps recorded before Ctrl-C equal the in-process closed loop's
     snapshots = read_topic(out, interface.SNAPSHOT)
     steps = len(snapshots)
