@@ -25,6 +25,7 @@ from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
 from spm_sim.scenario import load_scenario
 from spm_sim.simulator import unit_field_limits
+from spm_sim.trajectory import Trajectory
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -55,20 +56,19 @@ def finish(proc: subprocess.Popen, timeout: float = 120) -> dict:
     return json.loads(stdout.strip().splitlines()[-1])
 
 
-def test_forged_replayed_and_other_runs_commands_are_never_applied_and_are_reported(tmp_path):
-    """The intruder publishes, at every step it sees, commands for the victim's machine and that
-    step with u = 1 pu (a key of its own, the run's id), another run's validly tagged command,
-    and the genuine command of 40 steps before. None is applied: the run is the in-process
-    closed loop to 1e-9; every kind is counted and reported on /grid/events."""
-    t_end = 4.0
-    out = tmp_path / "attacked.mcap"
+def run_beside_intruder(out: Path, t_end: float, mode: str, *intruder_args: str,
+                        launcher_args: tuple[str, ...] = ()
+                        ) -> tuple[subprocess.CompletedProcess, dict]:
+    """A composed run of SCENARIO recorded to ``out`` with the foreign node of ``mode``
+    (test/intruder.py) on its domain all through it: the completed run and what the node
+    says it sent."""
     domain = free_domain_id()
-    intruder = start_intruder(ros_environment(domain, many_participants=True), "attack",
-                              str(VICTIM))
+    intruder = start_intruder(ros_environment(domain, many_participants=True), mode,
+                              *intruder_args)
     try:
         run = subprocess.run(
             [sys.executable, "-m", "spm_runtime.launcher", SCENARIO, "--composed", "--t-end",
-             str(t_end), "--output", str(out), "--domain-id", str(domain)],
+             str(t_end), *launcher_args, "--output", str(out), "--domain-id", str(domain)],
             capture_output=True, text=True, timeout=600)
         sent = finish(intruder)
     finally:
@@ -77,6 +77,31 @@ def test_forged_replayed_and_other_runs_commands_are_never_applied_and_are_repor
             intruder.communicate()
     assert run.returncode == 0, run.stdout + run.stderr[-3000:]
     assert "outcome: completed" in run.stdout
+    return run, sent
+
+
+def closed_loop(t_end: float) -> Trajectory:
+    """The in-process closed loop of SCENARIO to t_end, AEC on every machine."""
+    return run_closed_loop(load_scenario(SCENARIO).with_horizon(t_end), PARAMS,
+                           kinds=["aec"] * N_MACHINES)
+
+
+def assert_closed_loop_numbers(snapshots: list, reference: Trajectory, names: tuple[str, ...],
+                               where: str = "") -> None:
+    for name in names:
+        ros = np.array([getattr(s, name) for s in snapshots])
+        np.testing.assert_allclose(ros, getattr(reference, name), rtol=0, atol=1e-9,
+                                   err_msg=f"{where}{name}")
+
+
+def test_forged_replayed_and_other_runs_commands_are_never_applied_and_are_reported(tmp_path):
+    """The intruder publishes, at every step it sees, commands for the victim's machine and that
+    step with u = 1 pu (a key of its own, the run's id), another run's validly tagged command,
+    and the genuine command of 40 steps before. None is applied: the run is the in-process
+    closed loop to 1e-9; every kind is counted and reported on /grid/events."""
+    t_end = 4.0
+    out = tmp_path / "attacked.mcap"
+    _, sent = run_beside_intruder(out, t_end, "attack", str(VICTIM))
     assert sent["steps_seen"] > 30 and sent["replayed"] > 5, sent
     statuses = read_topic(out, interface.STATUS)
     final = statuses[-1]
@@ -90,12 +115,7 @@ def test_forged_replayed_and_other_runs_commands_are_never_applied_and_are_repor
         assert any(f"machine {VICTIM}: refused a command, {why}" in r for r in reports), why
     # not one of them changed anything: the run is the in-process closed loop
     snapshots = read_topic(out, interface.SNAPSHOT)
-    reference = run_closed_loop(load_scenario(SCENARIO).with_horizon(t_end), PARAMS,
-                                kinds=["aec"] * N_MACHINES)
-    for name in ("u", "omega", "bus_v", "e_fd"):
-        ros = np.array([getattr(s, name) for s in snapshots])
-        np.testing.assert_allclose(ros, getattr(reference, name), rtol=0, atol=1e-9,
-                                   err_msg=name)
+    assert_closed_loop_numbers(snapshots, closed_loop(t_end), ("u", "omega", "bus_v", "e_fd"))
     assert not np.any(np.array([s.u[VICTIM - 1] for s in snapshots]) == 1.0)  # forged u = 1
 
 
@@ -108,30 +128,11 @@ def test_forged_replayed_and_other_runs_samples_are_never_used_and_are_reported(
     and reports each kind on /grid/events."""
     t_end = 4.0
     out = tmp_path / "forged_samples.mcap"
-    domain = free_domain_id()
-    intruder = start_intruder(ros_environment(domain, many_participants=True), "forge",
-                              str(VICTIM))
-    try:
-        run = subprocess.run(
-            [sys.executable, "-m", "spm_runtime.launcher", SCENARIO, "--composed", "--t-end",
-             str(t_end), "--output", str(out), "--domain-id", str(domain)],
-            capture_output=True, text=True, timeout=600)
-        sent = finish(intruder)
-    finally:
-        if intruder.poll() is None:
-            intruder.kill()
-            intruder.communicate()
-    assert run.returncode == 0, run.stdout + run.stderr[-3000:]
-    assert "outcome: completed" in run.stdout
+    _, sent = run_beside_intruder(out, t_end, "forge", str(VICTIM))
     assert sent["steps_seen"] > 30 and sent["replayed"] > 5, sent
     # not one of them was used: the run is the in-process closed loop
     snapshots = read_topic(out, interface.SNAPSHOT)
-    reference = run_closed_loop(load_scenario(SCENARIO).with_horizon(t_end), PARAMS,
-                                kinds=["aec"] * N_MACHINES)
-    for name in ("u", "omega", "bus_v", "e_fd"):
-        ros = np.array([getattr(s, name) for s in snapshots])
-        np.testing.assert_allclose(ros, getattr(reference, name), rtol=0, atol=1e-9,
-                                   err_msg=name)
+    assert_closed_loop_numbers(snapshots, closed_loop(t_end), ("u", "omega", "bus_v", "e_fd"))
     # the victim's controller counted them (its status) and reported every kind (events)
     run_id = bytes(snapshots[0].run_id)
     statuses = [s for s in read_topic(out, MachineId(VICTIM).controller_status_topic)]
@@ -159,20 +160,8 @@ def test_the_recorder_and_the_launcher_ignore_and_count_another_runs_messages(tm
     ignored."""
     t_end = 2.0
     out = tmp_path / "recorded.mcap"
-    domain = free_domain_id()
-    intruder = start_intruder(ros_environment(domain, many_participants=True), "grid")
-    try:
-        run = subprocess.run(
-            [sys.executable, "-m", "spm_runtime.launcher", SCENARIO, "--composed", "--t-end",
-             str(t_end), "--recorder", "process", "--output", str(out), "--domain-id",
-             str(domain)], capture_output=True, text=True, timeout=600)
-        sent = finish(intruder)
-    finally:
-        if intruder.poll() is None:
-            intruder.kill()
-            intruder.communicate()
-    assert run.returncode == 0, run.stdout + run.stderr[-3000:]
-    assert "outcome: completed" in run.stdout and "steps 200," in run.stdout
+    run, sent = run_beside_intruder(out, t_end, "grid", launcher_args=("--recorder", "process"))
+    assert "steps 200," in run.stdout
     assert "/grid/status messages of another run on the domain" in run.stdout
     assert sent["messages"] > 30, sent
     run_id = bytes.fromhex(read_run(out).metadata.run_id)
@@ -201,15 +190,11 @@ def test_two_runs_forced_onto_one_domain_do_not_touch_each_other(tmp_path):
     results = [run.communicate(timeout=600) for run in runs]
     for run, (stdout, stderr) in zip(runs, results, strict=True):
         assert run.returncode == 0, stdout + stderr[-3000:]
-    reference = run_closed_loop(load_scenario(SCENARIO).with_horizon(t_end), PARAMS,
-                                kinds=["aec"] * N_MACHINES)
+    reference = closed_loop(t_end)
     intrusions = []
     for out in outs:
-        snapshots = read_topic(out, interface.SNAPSHOT)
-        for name in ("u", "omega", "bus_v"):
-            ros = np.array([getattr(s, name) for s in snapshots])
-            np.testing.assert_allclose(ros, getattr(reference, name), rtol=0, atol=1e-9,
-                                       err_msg=f"{out.name}: {name}")
+        assert_closed_loop_numbers(read_topic(out, interface.SNAPSHOT), reference,
+                                   ("u", "omega", "bus_v"), where=f"{out.name}: ")
         intrusions.append(read_topic(out, interface.STATUS)[-1].intrusions)
     assert sum(intrusions) > 0, intrusions  # they did run at the same time, and saw each other
 
