@@ -44,6 +44,18 @@ def full_dyr() -> str:
     return f"1 {GENROU}3 {GENROU}1 {TGOV1}1 'IEEEX1'{DC_EXCITER}3 'EXDC2'{DC_EXCITER}"
 
 
+def assert_jacobian_is_exact(model, x: np.ndarray, y: np.ndarray) -> None:
+    """The model's analytic Jacobian at (x, y) equals central differences of its residual
+    (step 1e-6) to 1e-6 of its largest entry."""
+    jac = model.jacobian(x, y).toarray()
+    z = np.concatenate([x, y])
+
+    def res(v):
+        return np.concatenate(model.residual(v[:model.nx], v[model.nx:]))
+    num = np.column_stack([(res(z + e) - res(z - e)) / 2e-6 for e in np.eye(len(z)) * 1e-6])
+    assert np.max(np.abs(jac - num)) < 1e-6 * max(1.0, np.max(np.abs(jac)))
+
+
 def test_quadratic_saturation_through_its_two_points():
     a, b = quadratic_saturation(np.array([0.09, 0.0]), np.array([0.38, 0.0]))
     for psi, s in ((1.0, 0.09), (1.2, 0.38)):
@@ -65,18 +77,7 @@ def test_genrou_initial_state_is_steady_and_the_jacobian_is_exact(tmp_path):
     # saturated at this point (|ψ''| > A): the saturation terms are in the comparison
     assert np.all(model.stator(x, y).se > 0.0)
     assert np.all(np.abs(x[2:4]) > 1e-3)  # ω off synchronous: EXDC2's ω E_FD output
-    jac = model.jacobian(x, y).toarray()
-    z = np.concatenate([x, y])
-    num = np.zeros_like(jac)
-    eps = 1e-6
-
-    def res(v):
-        return np.concatenate(model.residual(v[:model.nx], v[model.nx:]))
-    for k in range(len(z)):
-        dz = np.zeros_like(z)
-        dz[k] = eps
-        num[:, k] = (res(z + dz) - res(z - dz)) / (2 * eps)
-    assert np.max(np.abs(jac - num)) < 1e-6 * max(1.0, np.max(np.abs(jac)))
+    assert_jacobian_is_exact(model, x, y)
 
 
 def test_genrou_run_keeps_synchronism_and_the_governor_acts(tmp_path):
@@ -164,13 +165,7 @@ def test_gencls_units_beside_genrou_stand_still_in_their_flux(tmp_path):
     x = sim.x + 1e-2 * rng.standard_normal(model.nx)
     x[2 * m + 1] = 0.0  # a classical unit's e'_d is 0
     y = sim.y + 1e-2 * rng.standard_normal(model.ny)
-    jac = model.jacobian(x, y).toarray()
-    z = np.concatenate([x, y])
-
-    def res(v):
-        return np.concatenate(model.residual(v[:model.nx], v[model.nx:]))
-    num = np.column_stack([(res(z + e) - res(z - e)) / 2e-6 for e in np.eye(len(z)) * 1e-6])
-    assert np.max(np.abs(jac - num)) < 1e-6 * max(1.0, np.max(np.abs(jac)))
+    assert_jacobian_is_exact(model, x, y)
     for _ in range(60):
         sim.advance(np.zeros(m))
     assert np.max(np.abs(sim.x[[2 * m + 1, 3 * m + 1]] - e0)) < 1e-12
@@ -198,13 +193,7 @@ def test_exst1_from_a_dyr_steady_with_an_exact_jacobian(tmp_path):
     x = sim.x + 1e-2 * rng.standard_normal(model.nx)
     y = sim.y + 1e-2 * rng.standard_normal(model.ny)
     model.u = 1e-2 * rng.standard_normal(2)
-    jac = model.jacobian(x, y).toarray()
-    z = np.concatenate([x, y])
-
-    def res(v):
-        return np.concatenate(model.residual(v[:model.nx], v[model.nx:]))
-    num = np.column_stack([(res(z + e) - res(z - e)) / 2e-6 for e in np.eye(len(z)) * 1e-6])
-    assert np.max(np.abs(jac - num)) < 1e-6 * max(1.0, np.max(np.abs(jac)))
+    assert_jacobian_is_exact(model, x, y)
     doc = yaml.safe_load((tmp_path / "s.yaml").read_text())
     (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}1 'EXST1'"
                                         + with_states.replace(" 0.0 0.01 1.0", " 0.1 0.01 1.0"))
