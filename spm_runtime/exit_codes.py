@@ -6,10 +6,12 @@ import signal
 
 EXIT_OK, EXIT_CONFIG, EXIT_DIVERGED, EXIT_HANDSHAKE, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
 EXIT_RECORDING = 5  # launcher: the run completed, its MCAP file is incomplete (writer died)
+EXIT_REALTIME_LOST = 6  # realtime with max_lag_s: the plant fell further behind the wall clock
 
 OUTCOMES = {EXIT_OK: "completed", EXIT_CONFIG: "configuration error", EXIT_DIVERGED: "diverged",
             EXIT_HANDSHAKE: "handshake failed", EXIT_INTERRUPTED: "interrupted",
-            EXIT_RECORDING: "recording incomplete"}
+            EXIT_RECORDING: "recording incomplete",
+            EXIT_REALTIME_LOST: "fell behind real time (max lag exceeded)"}
 
 
 def outcome_text(code: int) -> str:

@@ -69,6 +69,7 @@ from spm_runtime.exit_codes import (
 )
 from spm_runtime.links import check_scenario_links
 from spm_runtime.live import DEFAULT_HOST, DEFAULT_PORT, LiveAddress, address_problem
+from spm_runtime.lockstep import LAG_PERCENTILES, lag_field
 from spm_runtime.processes import (
     DISCOVERY_PROCESS,
     ChildDeaths,
@@ -77,6 +78,7 @@ from spm_runtime.processes import (
     pss_mb,
 )
 from spm_runtime.qos import STATUS_QOS
+from spm_runtime.realtime_os import RealtimeOptions
 from spm_runtime.recorder import recording_problem
 from spm_runtime.routes import TRANSPORT_PARAMETER, TRANSPORTS
 from spm_runtime.shm import remove_stale_fastdds_segments
@@ -130,6 +132,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the scenario's exciter_input: where u enters (controller_es: "
                         "the controller is the excitation system, the paper's Table I)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default=None)
+    p.add_argument("--realtime-factor", type=float, default=None, metavar="F",
+                   help="realtime: the plant runs F times faster than the wall clock "
+                        "(period dt_control / F; default 1)")
+    p.add_argument("--max-lag", type=float, default=None, metavar="S",
+                   help="realtime: end the run (exit code 6, 'fell behind real time') when a "
+                        "step starts more than S seconds after its tick (default: no limit)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="the simulator's loop thread at SCHED_FIFO priority N (1-99) where "
+                        "permitted (a warning where not; docs/performance.md, 'Realtime')")
+    p.add_argument("--cpus", default=None, metavar="LIST",
+                   help="pin the simulator's loop thread to these CPUs (e.g. 1 or 0,1)")
+    p.add_argument("--lock-memory", action="store_true",
+                   help="lock the simulator's memory (mlockall) where permitted")
+    p.add_argument("--trace", type=Path, default=None, metavar="FILE",
+                   help="write the simulator's per-step trace here (CSV: lag, phases, "
+                        "solver, garbage collector, recording; scripts/realtime_trace.py)")
     p.add_argument("--t-end", type=float, default=None, help="override the scenario horizon, s")
     p.add_argument("--deadline", type=float, default=None,
                    help="per-step wall-clock deadline for the commands, s")
@@ -235,13 +253,25 @@ class RunPlan:
     def kind_label(self) -> str:
         return kind_label(self.kinds)
 
+    @property
+    def mode(self) -> str:
+        """lockstep or realtime: --mode, else the scenario's runtime.mode."""
+        return str(self.sim_overrides.get("mode", self.scenario.runtime.get("mode", "lockstep")))
+
 
 def check_options(args: argparse.Namespace) -> None:
     """Every numeric option, before anything is loaded or started (ValueError, clear text)."""
     for name, value in (("--t-end", args.t_end), ("--deadline", args.deadline),
-                        ("--handshake-timeout", args.handshake_timeout)):
+                        ("--handshake-timeout", args.handshake_timeout),
+                        ("--max-lag", args.max_lag)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be a finite number of seconds > 0, got {value}")
+    if args.realtime_factor is not None and not (math.isfinite(args.realtime_factor)
+                                                 and args.realtime_factor > 0):
+        raise ValueError(f"--realtime-factor must be a finite number > 0, got "
+                         f"{args.realtime_factor}")
+    if args.rt_priority is not None or args.cpus is not None:  # the node's own check, early
+        RealtimeOptions(args.rt_priority or 0, RealtimeOptions.parse_cpus(args.cpus or ""))
     if args.clock_every is not None and args.clock_every < 1:
         raise ValueError(f"--clock-every must be an integer >= 1, got {args.clock_every}")
     if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
@@ -326,10 +356,18 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
     for key, value in (("mode", args.mode), ("t_end", args.t_end), ("deadline_s", args.deadline),
                        ("handshake_timeout_s", args.handshake_timeout),
                        ("clock_every", args.clock_every),
+                       ("realtime_factor", args.realtime_factor), ("max_lag_s", args.max_lag),
+                       ("trace", str(args.trace.resolve()) if args.trace else None),
+                       ("rt_priority", args.rt_priority), ("cpus", args.cpus),
+                       ("lock_memory", True if args.lock_memory else None),
                        ("controller_kind", args.controller if label != "mixed" else None),
                        ("exciter_input", args.exciter_input)):
         if value is not None:
             overrides[key] = value
+    if ({"max_lag_s", "realtime_factor"} & overrides.keys()
+            and overrides.get("mode", scenario.runtime.get("mode")) != "realtime"):
+        raise ValueError("--max-lag and --realtime-factor go with realtime mode (--mode "
+                         "realtime, or the scenario's runtime.mode)")
     domain = args.domain_id if args.domain_id is not None else free_domain_id()
     check_scenario_links(scenario.runtime.get("links"), sim.n_machines, scenario.source)
     deployment, links_json = None, ""
@@ -697,6 +735,14 @@ def running_seconds(progress: Progress) -> float:
     return (progress.done_at or time.monotonic()) - progress.running_since
 
 
+def realtime_stats(final: SimulatorStatus | None) -> dict | None:
+    """The run's lag distribution from the simulator's last status (SimulatorStatus)."""
+    if final is None:
+        return None
+    lags = {name: getattr(final, lag_field(name)) for name in LAG_PERCENTILES}
+    return {"overruns": final.overruns, "lag_ms": lags | {"max": final.max_lag_ms}}
+
+
 def write_stats(plan: RunPlan, code: int, progress: Progress, procs: ProcessSet,
                 startup: float, wall: float) -> None:
     final = progress.final or progress.last
@@ -714,6 +760,7 @@ def write_stats(plan: RunPlan, code: int, progress: Progress, procs: ProcessSet,
         "pss_mb": procs.memory_mb,
         "pss_mb_per_controller_process": sum(controllers) / len(controllers)
         if controllers else float("nan"),
+        "realtime": realtime_stats(final) if plan.mode == "realtime" else None,
     }
     plan.stats_path.parent.mkdir(parents=True, exist_ok=True)
     plan.stats_path.write_text(json.dumps(stats, indent=1) + "\n")

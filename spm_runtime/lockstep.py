@@ -29,6 +29,11 @@ FLUSH_MESSAGES = 1024
 LAG_PERCENTILES = {"p50": 50.0, "p99": 99.0, "p99.9": 99.9}  # realtime: Pacing.summary
 
 
+def lag_field(name: str) -> str:
+    """SimulatorStatus's field of a LAG_PERCENTILES entry: p99.9 -> lag_p999_ms."""
+    return f"lag_{name.replace('.', '')}_ms"
+
+
 class Verdict(Enum):
     APPLY = "apply"  # the first valid command of the current step: take it
     LATE = "late"  # a valid answer to a recent earlier step (realtime: held if nothing newer)
@@ -328,6 +333,17 @@ class Pacing:
         out = {name: float(np.percentile(lags, q)) for name, q in LAG_PERCENTILES.items()}
         return out | {"max": float(lags.max())}
 
+    def status_fields(self, final: bool) -> dict[str, float | int]:
+        """SimulatorStatus's realtime fields: overruns and max lag at every step, the
+        percentiles in the run's last status (NaN before: each would sort every lag so far)."""
+        p = self.percentiles_ms() if final else dict.fromkeys(LAG_PERCENTILES, math.nan)
+        return {"overruns": self.overruns, "max_lag_ms": self.max_lag_s * 1e3,
+                **{lag_field(name): p[name] for name in LAG_PERCENTILES}}
+
+    def exceeds(self, max_lag_s: float) -> bool:
+        """The last step started more than max_lag_s late (0: no limit)."""
+        return bool(max_lag_s > 0 and self.lags_s and self.lags_s[-1] > max_lag_s)
+
     def summary(self) -> str:
         p = self.percentiles_ms()
         return (f"realtime: {self.overruns} overruns, lag p50 {p['p50']:.2f} ms, p99 "
@@ -346,8 +362,8 @@ class RunRecording:
     writes them."""
 
     def __init__(self, path: Path, metadata: dict[str, str], n_machines: int,
-                 live: LiveFeed | None = None) -> None:
-        self.writer = McapRunWriter(path, metadata, live)
+                 live: LiveFeed | None = None, compression: str = "zstd") -> None:
+        self.writer = McapRunWriter(path, metadata, live, compression)
         self.channels = {spec.topic: self.writer.add_channel(spec.topic, spec.type_name)
                          for spec in interface.run_topics(n_machines)}
         machines = interface.MachineId.all(n_machines)  # the hot path's channels, by position

@@ -47,10 +47,16 @@ METADATA_KEYS = ("scenario_name", "scenario_yaml", "controller_kind", "parameter
 # (a file without message_layout has layout 1: no tag on the measurements, no run id on
 # /grid/* and the controllers' status; its messages decode with the schemas it carries)
 OPTIONAL_METADATA_KEYS = ("run_overrides", "message_layout", "run_id")
-# the layout of spm_msgs this code writes: 2 = tagged measurements, run ids on every run topic
-MESSAGE_LAYOUT = 2
+# the layout of spm_msgs this code writes: 2 = tagged measurements, run ids on every run topic;
+# 3 = the simulator's status carries realtime's overruns and lag distribution
+MESSAGE_LAYOUT = 3
 CHUNK_BYTES = 1 << 20  # a writer killed mid-run loses at most the chunk being filled (the
 # simulator's recording also what it holds for its next batch: spm_runtime.lockstep)
+# A chunk is compressed in the write that fills it. Realtime runs write in a step's slack,
+# where Zstd's 5-7 ms for 1 MB of a run's messages overran a 10 ms period; LZ4 takes 0.3 ms
+# (and half the CPU) for a file 27 % larger (docs/performance.md, "Realtime")
+COMPRESSIONS = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4}
+REALTIME_COMPRESSION = "lz4"
 
 DELIMITER = "=" * 80
 PRIMITIVE_TYPES = frozenset(
@@ -241,18 +247,19 @@ class McapRunWriter:
     """One MCAP file in the ros2 profile, written by Foxglove's SDK (foxglove-sdk: the Rust
     MCAP writer of the mcap project behind a Python call), because the lockstep records up to
     116 messages a step and mcap's Python writer costs several times more per message
-    (docs/design.md, "Recording"). Zstd-compressed chunks of CHUNK_BYTES; a writer killed
-    mid-run leaves every complete chunk readable (the one being filled is cut short).
+    (docs/design.md, "Recording"). Chunks of CHUNK_BYTES, Zstd-compressed (realtime: LZ4,
+    REALTIME_COMPRESSION); a writer killed mid-run leaves every complete chunk readable (the
+    one being filled is cut short).
     Channels are registered when the recording starts; the file lists those that carried a
     message. With a live feed (spm_runtime.live), every batch written is offered to it too,
     while a client subscribes: the clients get the recording's bytes."""
 
-    def __init__(self, path: Path, metadata: dict[str, str], live: LiveFeed | None = None
-                 ) -> None:
+    def __init__(self, path: Path, metadata: dict[str, str], live: LiveFeed | None = None,
+                 compression: str = "zstd") -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self._context = Context()  # this file's channels only (the SDK's default is global)
-        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, profile=PROFILE,
+        options = MCAPWriteOptions(compression=COMPRESSIONS[compression], profile=PROFILE,
                                    chunk_size=CHUNK_BYTES)
         self._writer = foxglove.open_mcap(path, allow_overwrite=True, context=self._context,
                                           writer_options=options)

@@ -45,6 +45,7 @@ from std_msgs.msg import Bool
 
 from aec_node.kinds import plant_scenario
 from aec_node.settings import read_parameters_file
+from spm_runtime import realtime_os
 from spm_runtime.auth import KEY_FILE_PARAMETER, run_key_file
 from spm_runtime.exit_codes import (
     EXIT_CONFIG,
@@ -52,6 +53,7 @@ from spm_runtime.exit_codes import (
     EXIT_HANDSHAKE,
     EXIT_INTERRUPTED,
     EXIT_OK,
+    EXIT_REALTIME_LOST,
 )
 from spm_runtime.links import run_links
 from spm_runtime.live import DEFAULT_HOST, OFF, start_feed
@@ -63,7 +65,7 @@ from spm_runtime.lockstep import (
     RunRecording,
     input_limits,
 )
-from spm_runtime.mcap_format import SchemaError, run_metadata
+from spm_runtime.mcap_format import REALTIME_COMPRESSION, SchemaError, run_metadata
 from spm_runtime.qos import (
     CLOCK_QOS,
     EVENTS_QOS,
@@ -72,9 +74,11 @@ from spm_runtime.qos import (
     lockstep_profiles,
     profile,
 )
+from spm_runtime.realtime_os import RealtimeOptions
 from spm_runtime.routes import Route, SubscriberLook
 from spm_runtime.spin import LOOPS, install_sigterm_as_shutdown, make_loop
 from spm_runtime.status_listener import StatusListener
+from spm_runtime.step_trace import StepTrace
 from spm_runtime.throttle import Throttle
 from spm_runtime.wire import (
     RUN_ID,
@@ -136,6 +140,19 @@ class SimulatorNode(Node):
         # measurement or command; best-effort QoS). Answers normally take a few ms.
         self.resend_after_s = self._positive("resend_after_s", 0.05)
         self.realtime_factor = self._positive("realtime_factor", 1.0)
+        # realtime: a step that starts more than this late ends the run (EXIT_REALTIME_LOST),
+        # for runs that must hold the wall clock; 0 = no limit
+        self.max_lag_s = float(self.declare_parameter(
+            "max_lag_s", float(runtime.get("max_lag_s", 0.0))).value)
+        if not (math.isfinite(self.max_lag_s) and self.max_lag_s >= 0):
+            raise ValueError(f"parameter max_lag_s must be >= 0, got {self.max_lag_s!r}")
+        # the loop thread's scheduling, CPUs and memory (spm_runtime.realtime_os)
+        self.os_options = RealtimeOptions(
+            int(self.declare_parameter("rt_priority", int(runtime.get("rt_priority", 0))).value),
+            RealtimeOptions.parse_cpus(str(self.declare_parameter(
+                "cpus", str(runtime.get("cpus", ""))).value)),
+            bool(self.declare_parameter("lock_memory", bool(runtime.get("lock_memory", False))
+                                        ).value))
         # /clock every n-th sample. Each /clock wakes all 55 other processes; the nodes take
         # their sample times from the message stamps and need /clock only for ROS time, so
         # 10 (0.1 s of simulated time at dt_control = 10 ms) costs nothing and measured +70%
@@ -189,6 +206,8 @@ class SimulatorNode(Node):
         self.wall_start = time.monotonic()
         self.step_wall_ms = 0.0
         self.recording = self._open_recording(scenario)
+        trace = str(self.declare_parameter("trace", "").value)  # spm_runtime.step_trace
+        self.trace = StepTrace(Path(trace), self.wall_start) if trace else None
         # per-command and per-step warnings, at most one line per 2 s each
         self.said_refused = Throttle(self.get_logger(), 2.0)
         self.said_missed = Throttle(self.get_logger(), 2.0)
@@ -231,7 +250,9 @@ class SimulatorNode(Node):
             return None
         metadata = run_metadata(scenario.name, scenario.source, kind, params_file, overrides,
                                 self.keys.run_label)
-        return RunRecording(Path(output), metadata, self.m, start_feed(live_host, live_port))
+        compression = REALTIME_COMPRESSION if self.mode == "realtime" else "zstd"
+        return RunRecording(Path(output), metadata, self.m, start_feed(live_host, live_port),
+                            compression)
 
     def _create_interfaces(self) -> None:
         raw = self.wire == "bytes"
@@ -464,6 +485,8 @@ class SimulatorNode(Node):
             "clamped_now": wire_indices(sorted(set(self.gate.clamped_now))),
             "step_wall_ms": self.step_wall_ms,
             "real_time_factor": self.sim.t / elapsed if elapsed > 0 else 0.0,
+            **self.pacing.status_fields(final=state not in (SimulatorStatus.STATE_RUNNING,
+                                                             SimulatorStatus.STATE_WAITING)),
             "message": message})
         self.publish_recorded(self.status_pub, interface.STATUS, status)
 
@@ -551,16 +574,37 @@ class SimulatorNode(Node):
         held messages). The step before closed and the plant advanced as soon as its answers
         were in, in its period's slack, so the sample goes out on its tick and the controllers
         have the whole period to answer it; a step that starts late is counted."""
-        if self.recording is not None:  # in the period's slack, not the controllers' time
-            self.recording.flush_if_full()
+        if self.recording is not None:  # in the period's slack, not the controllers' time;
+            # every step: nine steps' batch took 2 ms, 5-8 ms with a Zstd chunk to compress
+            began = time.perf_counter()
+            self.recording.flush()
+            if self.trace is not None:
+                self.trace.flushed(time.perf_counter() - began)
         due = self.wall_start + self.pacing.period_s * self.sim.step_index
         self.spin_until(max(due, time.monotonic() + TAKE_PASS_S))
         self.pacing.started(max(0.0, time.monotonic() - due))
+        self.begin_trace(due)
+
+    def begin_trace(self, due: float) -> None:
+        if self.trace is not None:
+            stats = self.sim.solver.stats
+            self.trace.begin(self.sim.step_index, due, (stats.iterations, stats.factorizations))
+
+    def trace_phase(self, name: str) -> None:
+        if self.trace is not None:
+            self.trace.phase(name)
+
+    def end_trace(self) -> None:
+        if self.trace is not None:
+            stats = self.sim.solver.stats
+            self.trace.end((stats.iterations, stats.factorizations))
 
     def step_once(self) -> list[int]:
         """Sample k: publish, collect, log; returns the machines (0-based) that missed."""
         self.publish_sample()
+        self.trace_phase("publish")
         self.collect_commands()
+        self.trace_phase("collect")
         missed, lost, rejoined = self.board.close_step()
         for machine in wire_indices(lost):
             self.get_logger().error(f"machine {machine}: controller lost (no answer for "
@@ -574,6 +618,7 @@ class SimulatorNode(Node):
                 f"({wire_indices(missed[:10])})")
         self.publish_snapshot()
         self.publish_reports()
+        self.trace_phase("report")
         return missed
 
     def run(self) -> int:
@@ -582,16 +627,26 @@ class SimulatorNode(Node):
             return EXIT_HANDSHAKE
         self.board.close_step()  # step 0's answers are in; start the clock now
         self.board.missed_total = 0
+        if self.os_options.any:  # the middleware's threads exist by now and stay as they are
+            granted = realtime_os.apply(self.os_options)
+            self.get_logger().info(f"loop thread: {', '.join(granted) or 'nothing granted'}")
         self.wall_start = time.monotonic()
+        if self.trace is not None:
+            self.trace.restart(self.wall_start)
         self.get_logger().info("running")
         while rclpy.ok():
             if self.mode == "realtime":
                 self.wait_for_tick()
+                if self.pacing.exceeds(self.max_lag_s):
+                    return self.fell_behind()
+            else:
+                self.begin_trace(time.monotonic())
             t0 = time.perf_counter()
             self.open_step()
             missed = self.step_once()
             if self.sim.done:
                 self.publish_status(SimulatorStatus.STATE_DONE, self.done_message(), missed)
+                self.end_trace()
                 self.get_logger().info(self.summary())
                 return EXIT_OK
             try:
@@ -602,10 +657,24 @@ class SimulatorNode(Node):
                 self.get_logger().error(str(exc))
                 return EXIT_DIVERGED
             self.publish_new_events()
+            self.trace_phase("advance")
             self.step_wall_ms = (time.perf_counter() - t0) * 1e3
             self.publish_status(SimulatorStatus.STATE_RUNNING, "", missed)
+            self.trace_phase("status")
+            self.end_trace()
         self.publish_status(SimulatorStatus.STATE_ERROR, "interrupted")
         return EXIT_INTERRUPTED
+
+    def fell_behind(self) -> int:
+        """Realtime with max_lag_s: the step about to start is later than that; the run ends
+        here (its recording closed as at any end)."""
+        lag_ms = self.pacing.lags_s[-1] * 1e3
+        text = (f"fell behind real time: step {self.sim.step_index} started {lag_ms:.1f} ms "
+                f"after its tick, more than max_lag_s = {self.max_lag_s * 1e3:.1f} ms; "
+                f"{self.pacing.summary()}")
+        self.publish_status(SimulatorStatus.STATE_ERROR, text)
+        self.get_logger().error(text)
+        return EXIT_REALTIME_LOST
 
     def done_message(self) -> str:
         text = (f"horizon reached; {self.resent_total} samples re-sent; "
@@ -637,6 +706,9 @@ class SimulatorNode(Node):
                 self.get_logger().warning(f"controller statuses and reports: "
                                           f"{self.status_listener.run_filter.summary()}")
             self.status_listener = None
+        if self.trace is not None:
+            self.get_logger().info(f"step trace: {self.trace.write()}")
+            self.trace = None
         if self.recording is not None:
             if self.links.active:  # what the link filters did (spm_runtime.links)
                 for name, data, media_type in self.links.attachments():

@@ -20,6 +20,8 @@ from aec_node.closed_loop import run_closed_loop
 from spm_analysis.runs import read_run
 from spm_runtime.auth import RunKeys, write_key_file
 from spm_runtime.dds import free_domain_id, observer_environment, processes_in_domain
+from spm_runtime.exit_codes import EXIT_REALTIME_LOST
+from spm_runtime.step_trace import read_trace
 from spm_sim import interface
 from spm_sim.interface import MachineId
 from spm_sim.paths import config_dir
@@ -453,6 +455,40 @@ def test_realtime_mode_is_paced_by_the_wall_clock(tmp_path):
     assert figures["steps"] == 100
     # paced: 1 s of simulated time never runs in less than ~1 s of wall time
     assert figures["running_s"] >= 0.95
+    # the lag distribution (from the simulator's last status) in the figures and the summary
+    lags = figures["realtime"]["lag_ms"]
+    assert set(lags) == {"p50", "p99", "p99.9", "max"}
+    assert 0 <= lags["p50"] <= lags["p99"] <= lags["p99.9"] <= lags["max"]
+    assert figures["realtime"]["overruns"] >= 0
+    assert f"max lag {lags['max']:.1f} ms" in result.stdout
+
+
+def test_realtime_run_that_falls_behind_ends_with_its_own_exit_code(tmp_path):
+    """--max-lag: a plant made to run 20 times faster than the wall clock (0.5 ms periods
+    for 4-5 ms steps) falls behind at once; the run ends with EXIT_REALTIME_LOST, says why,
+    and its recording and step trace are complete."""
+    out, stats, trace = tmp_path / "behind.mcap", tmp_path / "stats.json", tmp_path / "t.csv"
+    result = subprocess.run(
+        launcher(SCENARIO, "--mode", "realtime", "--composed", "--t-end", "1.0",
+                 "--realtime-factor", "20", "--max-lag", "0.05", "--output", str(out),
+                 "--trace", str(trace), "--stats-json", str(stats)),
+        capture_output=True, text=True, timeout=300)
+    assert result.returncode == EXIT_REALTIME_LOST, result.stdout + result.stderr[-3000:]
+    assert "outcome: fell behind real time" in result.stdout
+    figures = json.loads(stats.read_text())
+    realtime = figures["realtime"]
+    assert realtime["lag_ms"]["max"] > 50.0 and realtime["overruns"] >= figures["steps"] > 0
+    recorded = read_run(out, allow_incomplete=False)
+    final = read_topic(out, interface.STATUS)[-1]
+    assert final.state == final.STATE_ERROR and "fell behind real time" in final.message
+    assert final.max_lag_ms == pytest.approx(realtime["lag_ms"]["max"])
+    assert final.lag_p50_ms == pytest.approx(realtime["lag_ms"]["p50"])
+    assert 0 < len(recorded.t) <= figures["steps"] + 1
+    rows = read_trace(trace)
+    # a row a step that ran, each within the limit; the one that would have started later
+    # than that is not a row
+    assert len(rows["step"]) == figures["steps"]
+    assert np.max(rows["lag"]) <= 50.0 < final.max_lag_ms
 
 
 def recorded_topics(path: Path) -> dict[str, tuple[str, str, str]]:

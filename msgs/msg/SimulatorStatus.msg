@@ -21,4 +21,10 @@ uint64 clamped             # commands clamped to the plant's input limit so far
 uint16[] clamped_now       # machine indices whose command was clamped this step
 float64 step_wall_ms       # wall time of the last step, ms
 float64 real_time_factor   # simulated seconds per wall second since the start of the run
+# realtime mode (lockstep: zeros): how far behind its tick (wall start + k periods) a step started
+uint64 overruns            # steps that started a whole period or more late, so far
+float64 max_lag_ms         # the largest lag so far
+float64 lag_p50_ms         # the lags' median, p99 and p99.9 over the run: in its last status
+float64 lag_p99_ms         # (done, diverged, error); NaN before
+float64 lag_p999_ms
 string message

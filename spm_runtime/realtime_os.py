@@ -1,0 +1,96 @@
+"""What a realtime run asks of the operating system for the simulator's loop (no ROS import):
+a realtime scheduling priority, pinning to CPUs, memory locked. Each is asked for only when
+the run's options say so, each falls back with a warning where it is not permitted (an
+unprivileged user, a container without CAP_SYS_NICE / CAP_SYS_RESOURCE), and each is measured
+in docs/performance.md ("Realtime").
+
+Why a priority: under Linux's default scheduler a busy machine takes the loop's CPU at its
+tick. ``nice`` on the other jobs does not help where the kernel groups processes by session
+(autogroup, /proc/sys/kernel/sched_autogroup_enabled = 1: each terminal's jobs share one
+fair slice whatever their nice value); SCHED_FIFO runs the loop before any of them.
+
+The priority and the pinning are set on the calling thread only (Linux applies both per
+thread): the loop's thread, after the middleware's threads exist, so those stay as they were.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import logging
+import os
+import resource
+from dataclasses import dataclass
+
+_LOG = logging.getLogger(__name__)
+
+MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h>
+
+
+@dataclass(frozen=True)
+class RealtimeOptions:
+    """rt_priority: SCHED_FIFO priority 1-99 (0: the default scheduler); cpus: the CPUs the
+    loop's thread may run on (empty: any); lock_memory: mlockall(MCL_CURRENT | MCL_FUTURE)."""
+
+    rt_priority: int = 0
+    cpus: tuple[int, ...] = ()
+    lock_memory: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.rt_priority <= 99:
+            raise ValueError(f"rt_priority must be 0 (off) or 1-99, got {self.rt_priority}")
+        n_cpus = os.cpu_count() or 1
+        bad = [c for c in self.cpus if not 0 <= c < n_cpus]
+        if bad:
+            raise ValueError(f"cpus {bad} not on this machine (CPUs 0-{n_cpus - 1})")
+
+    @classmethod
+    def parse_cpus(cls, text: str) -> tuple[int, ...]:
+        """'1' or '0,1' (a parameter's text) -> (1,) / (0, 1); '' -> ()."""
+        try:
+            return tuple(sorted({int(c) for c in text.split(",") if c.strip()}))
+        except ValueError:
+            raise ValueError(f"cpus must be CPU numbers separated by commas, got {text!r}"
+                             ) from None
+
+    @property
+    def any(self) -> bool:
+        return bool(self.rt_priority or self.cpus or self.lock_memory)
+
+
+def apply(options: RealtimeOptions) -> list[str]:
+    """Ask for each option; what was granted, as text (each refusal logged as a warning)."""
+    granted: list[str] = []
+    if options.rt_priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(options.rt_priority))
+            granted.append(f"SCHED_FIFO priority {options.rt_priority}")
+        except OSError as exc:
+            _LOG.warning("realtime priority refused (%s): the loop keeps the default "
+                         "scheduler", exc.strerror)
+    if options.cpus:
+        try:
+            os.sched_setaffinity(0, options.cpus)
+            granted.append(f"pinned to CPUs {','.join(map(str, options.cpus))}")
+        except OSError as exc:
+            _LOG.warning("pinning refused (%s)", exc.strerror)
+    if options.lock_memory:
+        problem = _lock_memory()
+        if problem:
+            _LOG.warning("memory not locked (%s)", problem)
+        else:
+            granted.append("memory locked")
+    return granted
+
+
+def _lock_memory() -> str:
+    """mlockall after lifting RLIMIT_MEMLOCK where permitted; '' or what went wrong."""
+    # an unprivileged process keeps its limit; mlockall may still fit in it
+    with contextlib.suppress(OSError, ValueError):
+        resource.setrlimit(resource.RLIMIT_MEMLOCK,
+                           (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        return os.strerror(ctypes.get_errno())
+    return ""
