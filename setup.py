@@ -23,6 +23,9 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
         (f"share/{PACKAGE}/config/case118", glob("config/case118/*")),
+        # the benchmark grids' files, once `./spm setup` fetched them (scripts/fetch_grids.py)
+        *[(f"share/{PACKAGE}/{d.rstrip('/')}", glob(f"{d}*"))
+          for d in sorted(glob("config/grids/*/"))],
         (f"share/{PACKAGE}/config/dds", glob("config/dds/*.xml")),
         (f"share/{PACKAGE}/config/deployments", glob("config/deployments/*.yaml")),
         (f"share/{PACKAGE}/docs", ["docs/evaluation_differences.md"]),

@@ -192,7 +192,9 @@ class OutputLimit:
       demand, which drives the field to its ceiling during the dip as an exciter's regulator
       does, whatever the law asks; k = 0: the law's u only.
     The state (the forcing's hold) moves with the samples' times only: the same samples give
-    the same bounds in any process.
+    the same bounds in any process. A unit without exciter data (a dyr machine with no
+    exciter record: no field-voltage limits) is bounded symmetrically in every mode, said
+    once in a warning.
     """
 
     def __init__(self, limit: LimitSettings, u_max: float, params: LocalMachineParams,
@@ -205,8 +207,11 @@ class OutputLimit:
         self.floor, self.ceiling = params.e_fd_min, params.e_fd_max
         if mode != "symmetric" and not (math.isfinite(self.ceiling)
                                         and math.isfinite(self.floor)):
-            raise ValueError(f"{who}: limit.mode {mode} needs the unit's field-voltage limits "
-                             f"(machine parameters e_fd_min, e_fd_max; its exciter data)")
+            LOG.warning(
+                "%s: limit.mode %s needs the unit's field-voltage limits (machine parameters "
+                "e_fd_min, e_fd_max, from its exciter data), which this unit has not: |u| <= "
+                "u_max instead", who, mode)
+            self.mode = "symmetric"
         self.forcing_until = -math.inf
         self.forcing = False  # forcing now (the last sample's bounds)
 

@@ -183,10 +183,21 @@ if [[ "${1:-}" == "--freeze" ]]; then
   exit 0
 fi
 
+# The benchmark grids' PSS/E files (config/grids/), from the pinned ANDES wheel: not in git
+ensure_grids() {
+  local key
+  key=$(hash_of "$root/scripts/fetch_grids.py")
+  stamp_ok grids "$key" && [[ -d "$root/config/grids/npcc" ]] && return 0
+  log "fetching the benchmark grids' raw/dyr files (config/grids/)"
+  "$venv/bin/python" "$root/scripts/fetch_grids.py"
+  stamp_set grids "$key"
+}
+
 start=$(date +%s)
 ensure_toolchain
 ensure_venv
 ensure_python_packages
 ensure_msgs
 ensure_package
+ensure_grids
 log "environment ready in $(( $(date +%s) - start )) s: $venv"

@@ -199,7 +199,8 @@ def input_limits(document: dict, kinds: list[str],
                 raise ValueError(f"{machine.controller_node}: limit.mode "
                                  f"{settings.limit.mode} needs the units' field limits")
             floor, ceiling = field_limits[machine.position]
-            u_max = max(u_max, ceiling - floor)
+            if math.isfinite(ceiling - floor):  # a unit without exciter data: u_max (base.py)
+                u_max = max(u_max, ceiling - floor)
         limits[machine.position] = u_max
     return limits
 

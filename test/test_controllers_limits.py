@@ -80,9 +80,19 @@ def test_forcing_gain_asks_for_a_regulators_demand_during_the_dip_only():
         settings_from_dict({"limit": {"mode": "forcing", "forcing_gain": -1.0}})
 
 
-def test_modes_other_than_symmetric_need_the_field_limits_and_the_measured_e_fd0():
-    with pytest.raises(ValueError, match="field-voltage limits"):
-        OutputLimit(_limit("forcing"), 0.1, LocalMachineParams(), "AEC")
+def test_a_unit_without_field_limits_is_bounded_symmetrically_and_said_so(caplog):
+    """A dyr machine with no exciter record has no field-voltage limits: forcing and
+    ceiling fall back to |u| <= u_max for it, with a warning naming the controller."""
+    for mode in ("forcing", "ceiling"):
+        with caplog.at_level("WARNING"):
+            lim = OutputLimit(_limit(mode), 0.1, LocalMachineParams(), "machine_15")
+        assert lim.mode == "symmetric"
+        assert "machine_15: limit.mode " + mode in caplog.text
+        assert lim.apply(5.0, sample(0.2, v_t=0.5), EQ) == 0.1  # a deep dip: no forcing
+        assert lim.apply(-5.0, sample(0.3), EQ) == -0.1
+
+
+def test_modes_other_than_symmetric_need_the_measured_e_fd0():
     lim = OutputLimit(_limit("ceiling"), 0.1, PARAMS, "AEC")
     with pytest.raises(ValueError, match="equilibrium's E_fd"):
         lim.bounds(sample(0.0), replace(EQ, e_fd=math.nan))
