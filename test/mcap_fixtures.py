@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 from mcap_ros2.writer import Writer
+from rosbags.highlevel import AnyReader
 
 from spm_runtime.mcap_format import METADATA_NAME, ros2msg_schema
 from spm_sim import interface
@@ -160,3 +161,10 @@ def trajectory_from_arrays(
         metadata=metadata or RunMetadata(),
         **filled,
     )
+
+
+def read_topic(path: Path, topic: str) -> list:
+    """A recorded topic's messages, decoded by an independent reader (rosbags)."""
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]

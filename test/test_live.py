@@ -11,15 +11,14 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 from foxglove_client import FoxgloveClient
 from mcap.reader import make_reader
 from mcap.records import Schema
+from mcap_fixtures import read_topic
 from mcap_ros2.decoder import DecoderFactory
-from rosbags.highlevel import AnyReader
 
 from aec_node.closed_loop import run_closed_loop
 from spm_analysis.foxglove_layout import SCRIPT_TOPIC, layout_json
@@ -42,10 +41,6 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
-def read_topic(path: Path, topic: str) -> list:
-    with AnyReader([path]) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
 
 
 def connect(url: str, proc: subprocess.Popen, timeout_s: float = 120.0,

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap_fixtures import read_topic
 from rosbags.highlevel import AnyReader
 
 from aec_node.closed_loop import run_closed_loop
@@ -45,10 +46,6 @@ def fastdds_shm_files() -> set[str]:
     return {p.name for p in Path("/dev/shm").glob("fast*")}
 
 
-def read_topic(path: Path, topic: str) -> list:
-    with AnyReader([path]) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 import yaml
-from rosbags.highlevel import AnyReader
+from mcap_fixtures import read_topic
 
 from aec_node.closed_loop import run_closed_loop
 from spm_runtime.dds import free_domain_id, ros_environment
@@ -29,10 +29,6 @@ SENSORS = {"seed": 5, "noise": "standard", "latency_samples": 2, "drop_probabili
            "machines": {"machine_03": {"noise": {"v_t": 0.01}, "latency_samples": 0}}}
 
 
-def read_topic(path, topic):
-    with AnyReader([path]) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
 
 
 @pytest.fixture(scope="module")

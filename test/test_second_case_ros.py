@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 import yaml
 from conftest import load_script
-from test_runtime import assert_local_information_graph, read_topic, wait_for_line
+from mcap_fixtures import read_topic
+from test_runtime import assert_local_information_graph, wait_for_line
 
 from aec_node.closed_loop import run_closed_loop
 from spm_runtime.dds import free_domain_id, observer_environment, processes_in_domain

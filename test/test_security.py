@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
+from mcap_fixtures import read_topic
 
 from aec_node.closed_loop import run_closed_loop
 from aec_node.settings import read_parameters_file
@@ -36,10 +36,6 @@ N_MACHINES = 54
 VICTIM = 7
 
 
-def read_topic(path: Path, topic: str) -> list:
-    with AnyReader([path]) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
 
 
 def start_intruder(env: dict[str, str], *args: str) -> subprocess.Popen:

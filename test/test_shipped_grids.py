@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 from conftest import load_script
-from test_runtime import read_topic
+from mcap_fixtures import read_topic
 
 from aec_node.closed_loop import run_closed_loop
 from spm_runtime.dds import free_domain_id, processes_in_domain
