@@ -10,7 +10,9 @@ names, ``state_index(i, name)`` one global index.
 family, as in ANDES: ``dc1c``, ``ac4c``; what they share in ``common``). PSS/E IEEEX1 and
 EXDC2 (from dyr files) are DC1C banks with ANDES's variations (``dc1c.IEEEX1Bank``,
 ``dc1c.EXDC2Bank``: K_E as given, V_T-scaled V_R limits, speed times E_FD out); PSS/E EXST1
-as ANDES defines it is ``exst1.EXST1Bank``.
+as ANDES defines it is ``exst1.EXST1Bank``; ESDC2A a DC1C bank too (``dc1c.ESDC2ABank``),
+ESST3A ``esst3a.ESST3ABank`` (its E_FD reads the stator: ``stator_input``) and SEXS
+``sexs.SEXSBank``.
 
 Inputs per unit: terminal voltage V_T (pu), supplementary signal u at the AVR summing junction
 (error = V_REF + u - V_C, paper Remark 4) and field current I_FD (AC4C's K_C term only).
@@ -62,17 +64,21 @@ from scipy.optimize import brentq
 
 from .ac4c import AC4C_DEFAULTS, AC4CBank
 from .common import ExciterBankBase, ExciterInitError, Saturation
-from .dc1c import DC1C_DEFAULTS, DC1CBank, EXDC2Bank, IEEEX1Bank
+from .dc1c import DC1C_DEFAULTS, DC1CBank, ESDC2ABank, EXDC2Bank, IEEEX1Bank
+from .esst3a import ESST3ABank
 from .exst1 import EXST1Bank
+from .sexs import SEXSBank
 
-__all__ = ["AC4C_DEFAULTS", "DC1C_DEFAULTS", "AC4CBank", "DC1CBank", "EXDC2Bank", "EXST1Bank",
-           "ExciterBank", "ExciterBankBase", "ExciterInitError", "IEEEX1Bank", "Saturation",
-           "field_voltage_limits", "make_exciter_bank"]
+__all__ = ["AC4C_DEFAULTS", "DC1C_DEFAULTS", "AC4CBank", "DC1CBank", "ESDC2ABank",
+           "ESST3ABank", "EXDC2Bank", "EXST1Bank", "ExciterBank", "ExciterBankBase",
+           "ExciterInitError", "IEEEX1Bank", "SEXSBank", "Saturation", "field_voltage_limits",
+           "make_exciter_bank"]
 
-ExciterBank = DC1CBank | AC4CBank | EXST1Bank
+ExciterBank = DC1CBank | AC4CBank | EXST1Bank | ESST3ABank | SEXSBank
 BANKS: dict[str, type[ExciterBank]] = {"DC1C": DC1CBank, "AC4C": AC4CBank,
                                        "IEEEX1": IEEEX1Bank, "EXDC2": EXDC2Bank,
-                                       "EXST1": EXST1Bank}
+                                       "EXST1": EXST1Bank, "ESDC2A": ESDC2ABank,
+                                       "ESST3A": ESST3ABank, "SEXS": SEXSBank}
 
 
 def make_exciter_bank(kind: str, params_list: Sequence[Mapping[str, float]],
@@ -91,6 +97,7 @@ def field_voltage_limits(kind: str, params: Mapping[str, float], efd0: float
     state, with the unit at E_FD0 before the disturbance; (nan, nan) for a unit without an
     exciter ("none").
 
+    SEXS: (E_MIN, E_MAX); ESST3A: V_BMAX times (V_MMIN, V_MMAX), the floor at most 0.
     AC4C: the regulator's output limits (V_RMIN, V_RMAX): E_FD is that output, limited to
     [V_RMIN, V_RMAX - K_C I_FD]; with K_C > 0 the ceiling is lower by K_C I_FD (the bound
     returned is then the larger V_RMAX). DC1C: the ceiling is the E_FD at which the exciter in
@@ -103,6 +110,10 @@ def field_voltage_limits(kind: str, params: Mapping[str, float], efd0: float
     p = {k: float(v[0]) for k, v in bank.params.items()}
     if isinstance(bank, AC4CBank | EXST1Bank):  # E_FD is the regulator's limited output
         return p["V_RMIN"], p["V_RMAX"]
+    if isinstance(bank, SEXSBank):  # E_FD is the anti-windup lag's output
+        return p["E_MIN"], p["E_MAX"]
+    if isinstance(bank, ESST3ABank):  # E_FD = V_B V_M, V_B in [0, V_BMAX]
+        return min(0.0, p["V_BMAX"] * p["V_MMIN"]), p["V_BMAX"] * p["V_MMAX"]
     bank.initialize(np.array([efd0]), np.array([1.0]))
     k_e = float(bank.ke[0])
 

@@ -268,3 +268,28 @@ class EXDC2Bank(DC1CBank):
     def __init__(self, params_list: Sequence[Mapping[str, float]],
                  saturation: str = "quadratic"):
         super().__init__(params_list, saturation=saturation, ke_rule="given")
+
+
+class ESDC2ABank(DC1CBank):
+    """PSS/E ESDC2A as ANDES 2.0 defines it (andes/models/exciter/esdc2a.py): the DC1C
+    structure with K_E used as given, V_R limited to [V_T V_RMIN, V_T V_RMAX] (as IEEEX1)
+    and V_RMAX = 0 read as 999 (ANDES's "0: unlimited"). ANDES leaves out PSS/E's UEL HV
+    gate (its UEL input is 0), and so does this bank. Parameters in the DC1C names (the dyr's
+    TR KA TA TB TC VRMAX VRMIN KE TE KF TF1 E1 SE1 E2 SE2; Switch ignored, as ANDES does);
+    T_F = 0 is refused (ANDES requires T_F1 non-zero). T_R is read and left out: ANDES's
+    ESDC2A builds the T_R transducer lag but its error uses the bus voltage itself
+    (vi = vref - v - WF_y), and so does this bank (no V_C state)."""
+
+    KIND = "ESDC2A"
+    freeze_at_limits = False
+
+    def __init__(self, params_list: Sequence[Mapping[str, float]],
+                 saturation: str = "quadratic"):
+        params = [dict(p) for p in params_list]
+        for i, p in enumerate(params):
+            if not float(p.get("T_F", DC1C_DEFAULTS["T_F"])) > 0.0:
+                raise ValueError(f"ESDC2A unit {i}: T_F (TF1) must be > 0")
+            if float(p.get("V_RMAX", DC1C_DEFAULTS["V_RMAX"])) == 0.0:
+                p["V_RMAX"] = 999.0
+            p["T_R"] = 0.0  # ANDES's transducer lag feeds nothing (class docstring)
+        super().__init__(params, saturation=saturation, ke_rule="given", vt_limits=True)
