@@ -210,10 +210,14 @@ class Simulator:
                 init.pm[gov.units])
         vt0 = pf.vm[bus_rows]
         ifd0 = init.efd  # I_fd = E_fd in steady state (air-gap-line base)
-        for grp in self.model.groups:
-            x[grp.offset: grp.offset + grp.bank.n_states] = grp.bank.initialize(
-                init.efd[grp.units], vt0[grp.units], ifd0[grp.units])
         y = np.concatenate([v.real, v.imag])
+        for grp in self.model.groups:
+            kw = {}
+            if getattr(grp.bank, "stator_input", False):  # ESST3A's compound source
+                kw["stator"] = self.model.stator_inputs(self.model.stator(x, y), x, y,
+                                                        grp.units)[1]
+            x[grp.offset: grp.offset + grp.bank.n_states] = grp.bank.initialize(
+                init.efd[grp.units], vt0[grp.units], ifd0[grp.units], **kw)
         self.x, self.y = x, y
         self.init = init
         solver_cfg = sc.solver
@@ -394,7 +398,7 @@ class Simulator:
         return x, y, f
 
     def _apply(self, ev: Event, x, y):
-        apply_event(ev, self.case, self.net, self.loads, trip=lambda j: self.model.trip(j, x))
+        apply_event(ev, self.case, self.net, self.loads, trip=lambda j: self.model.trip(j, x, y))
         self.model.set_network(self.net.ybus())
         self.solver.invalidate()
         y = self.solver.solve_algebraic(x, y)

@@ -123,12 +123,13 @@ class SPMModel:
         self._y_vals = coo.data
         self._pattern = None
 
-    def trip(self, j: int, x: np.ndarray) -> None:
-        """Open unit j's (0-based) breaker at the state x: no current into the network from
-        now on, its states (machine and exciter) frozen where they are."""
+    def trip(self, j: int, x: np.ndarray, y: np.ndarray | None = None) -> None:
+        """Open unit j's (0-based) breaker at the state x (and y, which an exciter whose E_FD
+        reads the stator needs): no current into the network from now on, its states
+        (machine and exciter) frozen where they are."""
         if not self.online[j]:
             raise ValueError(f"{MachineId.from_position(j).name} is already tripped")
-        self._efd_held[j] = self.efd(x)[j]
+        self._efd_held[j] = self.efd(x, y)[j]
         self.online[j] = False
         self._on[j] = 0.0
         m = self.m
@@ -197,12 +198,30 @@ class SPMModel:
             pm[gov.units] = gov.bank.torque(x[sl], omega[gov.units])
         return pm
 
-    def efd(self, x: np.ndarray) -> np.ndarray:
+    def stator_inputs(self, st, x: np.ndarray, y: np.ndarray, units: np.ndarray
+                      ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """(I_fd, (V_r, V_i, I_r, I_i)) of the given units: what a ``stator_input`` exciter
+        bank (ESST3A's compound source) reads besides V_T."""
+        vr, vi = self.terminal(y)
+        ifd = self.field_current(st, x)
+        return ifd[units], (vr[units], vi[units], st.ir[units], st.ii[units])
+
+    def efd(self, x: np.ndarray, y: np.ndarray | None = None, st=None) -> np.ndarray:
+        """E_fd per machine; y (and the stator at (x, y), when at hand) for the exciter banks
+        whose E_FD reads the stator."""
         if self.exciter_input == "none" or self.mach.classical:
             return self.efd0.copy()
         efd = self.efd0 + self.u
         for grp in self.groups:
-            efd[grp.units] = grp.bank.efd(x[grp.offset: grp.offset + grp.bank.n_states])
+            xs = x[grp.offset: grp.offset + grp.bank.n_states]
+            if getattr(grp.bank, "stator_input", False):
+                if y is None:
+                    raise ValueError(f"{grp.bank.KIND}: E_fd needs the network voltages y")
+                st = self.stator(x, y) if st is None else st
+                ifd_u, stator = self.stator_inputs(st, x, y, grp.units)
+                efd[grp.units] = grp.bank.efd(xs, ifd_u, stator)
+            else:
+                efd[grp.units] = grp.bank.efd(xs)
             if grp.bank.speed_output:  # E_fd = ω(pu) times the bank's
                 efd[grp.units] *= 1.0 + x[self.m + grp.units] / OMEGA_S
         if not self.online.all():
@@ -216,7 +235,7 @@ class SPMModel:
         vr_all, vi_all = y[:nb], y[nb:]
         vr, vi = vr_all[self.bus], vi_all[self.bus]
         st = self._stator(x, vr, vi)
-        efd = self.efd(x)
+        efd = self.efd(x, y, st)
         f = np.empty(self.nx)
         if self.genrou:
             f[:6 * m] = np.concatenate(self.mach.derivatives(
@@ -233,7 +252,11 @@ class SPMModel:
             for grp in self.groups:
                 sl = slice(grp.offset, grp.offset + grp.bank.n_states)
                 u_ = grp.units
-                f[sl] = grp.bank.derivatives(x[sl], vt[u_], self.u[u_], ifd[u_])
+                if getattr(grp.bank, "stator_input", False):
+                    kw = {"stator": self.stator_inputs(st, x, y, u_)[1]}
+                else:
+                    kw = {}
+                f[sl] = grp.bank.derivatives(x[sl], vt[u_], self.u[u_], ifd[u_], **kw)
         if not self.online.all():
             f[self._frozen] = 0.0
         g = self.ymat @ y
@@ -322,14 +345,21 @@ class SPMModel:
                 bank = grp.bank
                 u_ = grp.units
                 xs = x[grp.offset: grp.offset + bank.n_states]
-                dfdx, dfdvt = bank.jacobian(xs, vt[u_], self.u[u_], ifd[u_])[:2]
+                defd_dx = bank.defd_dx
+                if getattr(bank, "stator_input", False):
+                    stator = (vr[u_], vi[u_], st.ir[u_], st.ii[u_])
+                    dfdx, dfdvt = bank.jacobian(xs, vt[u_], self.u[u_], ifd[u_], stator)[:2]
+                    defd_dx = self._stator_input_rows(grp, xs, st, stator, vt, ifd, add,
+                                                      c_vr, c_vi)
+                else:
+                    dfdx, dfdvt = bank.jacobian(xs, vt[u_], self.u[u_], ifd[u_])[:2]
                 r, c, v = _triplets(dfdx)
                 add(r + grp.offset, c + grp.offset, v)
                 r, c, v = _triplets(dfdvt)
                 unit = u_[c]
                 add(r + grp.offset, c_vr[unit], v * vr[unit] / vt[unit])
                 add(r + grp.offset, c_vi[unit], v * vi[unit] / vt[unit])
-                r, c, v = _triplets(bank.defd_dx)
+                r, c, v = _triplets(defd_dx)
                 unit = u_[r]
                 if bank.speed_output:  # E_fd = (1 + ω/ω_s) E_FD(bank)
                     add(i_eq[unit], i_om[unit], bank.efd(xs)[r] / (OMEGA_S * mach.td0[unit]))
@@ -362,6 +392,31 @@ class SPMModel:
         if not self.online.all():  # frozen states: dx/dt = 0 whatever x and y
             vals_[self._frozen[np.minimum(rows_, nx - 1)] & (rows_ < nx)] = 0.0
         return rows_, cols_, vals_
+
+    def _stator_input_rows(self, grp: ExciterGroup, xs: np.ndarray, st, stator, vt, ifd,
+                           add, c_vr: np.ndarray, c_vi: np.ndarray) -> sp.csr_matrix:
+        """A ``stator_input`` bank's slopes w.r.t. V_r, V_i, I_r, I_i and I_fd, chained
+        through the machine's gradients to the columns of its states and terminal voltages,
+        for the bank's rows and its E_FD in the machines' E'_q rows; dE_FD/dx returned."""
+        if not self.genrou:
+            raise ValueError(f"{grp.bank.KIND} reads the stator current: GENROU machines only")
+        bank, u_ = grp.bank, grp.units
+        sens = bank.input_jacobian(xs, vt[u_], self.u[u_], ifd[u_], stator)
+        cols = self._genrou_columns(c_vr, c_vi)
+        grads = {"vr": {D_VR: 1.0}, "vi": {D_VI: 1.0},
+                 **{q: dict(enumerate(st.grad[k])) for q, k in
+                    (("ir", "ir"), ("ii", "ii"), ("ifd", "ifd"))}}
+        i_eq = 3 * self.m + u_
+        td0 = self.mach.td0[u_]
+        for name, grad in grads.items():
+            r, c, v = _triplets(sens["f"][name])
+            unit = u_[c]
+            d_efd = sens["efd"][name]
+            for k, dq in grad.items():
+                dq_all = np.broadcast_to(dq, (self.m,))
+                add(r + grp.offset, cols[k][unit], v * dq_all[unit])
+                add(i_eq, cols[k][u_], d_efd * dq_all[u_] / td0)
+        return sens["efd_x"]
 
     def _genrou_columns(self, c_vr: np.ndarray, c_vi: np.ndarray) -> list[np.ndarray]:
         """The columns of x and y of GENROU's gradient rows D_DELTA ... D_VI."""
@@ -445,7 +500,7 @@ class SPMModel:
         st = self.stator(x, y)
         vr, vi = self.terminal(y)
         return {"pe": st.pe, "qe": st.qe, "vt": np.hypot(vr, vi), "theta": np.arctan2(vi, vr),
-                "efd": self.efd(x), "ifd": self.field_current(st, x)}
+                "efd": self.efd(x, y, st), "ifd": self.field_current(st, x)}
 
 
 def _triplets(mat: sp.spmatrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
