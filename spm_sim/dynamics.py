@@ -9,8 +9,8 @@ Values given on a unit override those of its `type`. Reactances in pu and H (MW*
 (pu/pu) on the unit's `mva` base; time constants in s.
 
 A PSS/E dyr file (a `.dyr` path, with the raw case it goes with) is read instead by
-load_dyr_dynamics: GENROU and GENCLS machines (spm_sim.genrou), IEEEX1, EXDC2, EXST1 exciters
-(spm_sim.exciters, DC1C banks with ANDES's variations) and TGOV1 governors
+load_dyr_dynamics: GENROU and GENCLS machines (spm_sim.genrou), IEEEX1, EXDC2, ESDC2A, EXST1,
+ESST3A and SEXS exciters (spm_sim.exciters, as ANDES defines them) and TGOV1 governors
 (spm_sim.governors), their parameters mapped as ANDES's dyr reader maps them
 (andes/io/psse-dyr.yaml: x''_q = x''_d, r_a = the raw generator's ZSORCE R, M = 2H,
 everything from MBASE to the system base). Any other model in the file is refused, naming
@@ -29,6 +29,7 @@ import yaml
 
 from spm_sim.case import Case, CaseSpec, load_case, resolve_case
 from spm_sim.case_io import CaseFileError, Unsupported, settle_unsupported
+from spm_sim.exciters import make_exciter_bank
 from spm_sim.genrou import GenrouParams
 from spm_sim.governors import TGOV1_FIELDS, Tgov1Params
 from spm_sim.paths import config_dir, read_yaml
@@ -231,6 +232,11 @@ DC_EXCITER_FIELDS = ("T_R", "K_A", "T_A", "T_B", "T_C", "V_RMAX", "V_RMIN", "K_E
                      "K_F", "T_F", "Switch", "E_1", "S_E1", "E_2", "S_E2")
 EXST1_FIELDS = ("T_R", "V_IMAX", "V_IMIN", "T_C", "T_B", "K_A", "T_A", "V_RMAX", "V_RMIN",
                 "K_C", "K_F", "T_F")
+# ESST3A and SEXS in their banks' names (spm_sim/exciters/esst3a.py, sexs.py)
+ESST3A_FIELDS = ("T_R", "V_IMAX", "V_IMIN", "K_M", "T_C", "T_B", "K_A", "T_A", "V_RMAX",
+                 "V_RMIN", "K_G", "K_P", "K_I", "V_BMAX", "K_C", "X_L", "V_GMAX", "THETA_P",
+                 "T_M", "V_MMAX", "V_MMIN")
+SEXS_FIELDS = ("TA_TB", "T_B", "K", "T_E", "E_MIN", "E_MAX")
 GENCLS_FIELDS = ("H", "D")  # x'_d and r_a: the raw generator's ZSORCE (ANDES: xd1 = xs)
 
 
@@ -242,6 +248,16 @@ def _dyr_numbers(path: Path, rec, names: tuple[str, ...]) -> dict[str, float]:
         return {n: float(v) for n, v in zip(names, rec.params, strict=False)}
     except ValueError as exc:
         raise CaseFileError(path, rec.line, f"{rec.model} at bus {rec.bus}: {exc}") from exc
+
+
+def _check_exciter(path: Path, rec, values: dict[str, float]) -> None:
+    """An exciter record's data checked by its bank, the error naming file, line and unit."""
+    params = {k: v for k, v in values.items() if k not in ("Switch", "line", "model")}
+    try:
+        make_exciter_bank(values["model"], [params])
+    except ValueError as exc:
+        raise CaseFileError(path, rec.line, f"{rec.model} at bus {rec.bus} id {rec.id}: "
+                            f"{exc}") from exc
 
 
 def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) -> MachineData:
@@ -271,12 +287,16 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         table, fields = {"GENROU": (machines, GENROU_FIELDS),
                          "GENCLS": (machines, GENCLS_FIELDS),
                          "TGOV1": (governors, TGOV1_FIELDS),
-                         "EXST1": (exciters, EXST1_FIELDS)}.get(model,
+                         "EXST1": (exciters, EXST1_FIELDS),
+                         "ESST3A": (exciters, ESST3A_FIELDS),
+                         "SEXS": (exciters, SEXS_FIELDS)}.get(model,
                                                                 (exciters, DC_EXCITER_FIELDS))
         if row in table:
             raise CaseFileError(path, rec.line, f"a second {table[row]['model']} for the "
                                 f"unit at bus {rec.bus} id {rec.id} ({model})")
         table[row] = _dyr_numbers(path, rec, fields) | {"line": rec.line, "model": model}
+        if table is exciters:
+            _check_exciter(path, rec, table[row])
     settle_unsupported(bad, drop_unsupported, "Use 'case: {raw: FILE, dyr: FILE, "
                        "drop_unsupported: true}' to run without them.")
     online = np.flatnonzero(case.gen["GEN_STATUS"] > 0)

@@ -5,9 +5,8 @@ end with '/' (PSS/E POM, "Dynamics Data File"). Reading a case checks each recor
 model that the project is to support (KNOWN) passes; any other is an unsupported record
 (refused naming model, file and line, or left out with a warning under drop_unsupported).
 A scenario with ``dynamics: dyr`` simulates the file's models (their parameters read by
-spm_sim.dynamics.load_dyr_dynamics: GENROU, GENCLS, IEEEX1, EXDC2 and TGOV1 so far, the
-rest refused there the same way); other scenarios take their dynamic data from their
-``dynamics:`` file.
+spm_sim.dynamics.load_dyr_dynamics: SIMULATED below, the rest refused there the same way);
+other scenarios take their dynamic data from their ``dynamics:`` file.
 """
 
 from __future__ import annotations
@@ -23,7 +22,8 @@ from spm_sim.case_io import CaseFileError, Unsupported, settle_unsupported
 KNOWN = ("GENCLS", "GENROU", "GENSAL", "IEEEX1", "EXST1", "ESST3A", "ESDC2A", "EXDC2",
          "SEXS", "TGOV1", "IEEEG1", "IEEEST", "ST2CUT")
 # the models a scenario's dynamics: dyr simulates (spm_sim.dynamics.load_dyr_dynamics)
-SIMULATED = ("GENROU", "GENCLS", "TGOV1", "IEEEX1", "EXDC2", "EXST1")
+SIMULATED = ("GENROU", "GENCLS", "TGOV1", "IEEEX1", "EXDC2", "EXST1", "ESST3A", "ESDC2A",
+             "SEXS")
 
 
 @dataclass(frozen=True)
