@@ -213,13 +213,14 @@ def machine_id(value) -> str:
     return str(int(number)) if number.is_integer() else text
 
 
-def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str,
+def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str | Path,
                           models: set[str], bus: int, x_fault: float, raw: Path | None = None,
                           andes_tol: float = 1e-10) -> dict:
     """ANDES's raw file (or `raw`) and the `models` records of its dyr with `dynamics: dyr`:
     a 0.1 s bus fault (reactance x_fault), 5 s at h = 0.01 s, the implicit trapezoid in both
-    tools; ANDES reads the same files with its own parsers and dyr mapping
-    (scripts/andes_oracle.build_from_files). The differences per sample, and our run."""
+    tools (`dyr_name` an absolute path: a dyr file of the test's own); ANDES reads the same
+    files with its own parsers and dyr mapping (scripts/andes_oracle.build_from_files). The
+    differences per sample, and our run."""
     andes_env = load_script("andes_env")
     tmp_path.mkdir(parents=True, exist_ok=True)
     raw = raw or andes_cases / name / f"{name}.raw"
@@ -564,3 +565,72 @@ def test_scenario_case_as_a_file_path(tmp_path):
                                      "t_end: 1.0\n")
     with pytest.raises(ScenarioError, match=r"'case\.matpower': expected a \.m file"):
         load_scenario(tmp_path / "s.yaml")
+
+
+# ------------------------------------------- ESST3A, ESDC2A and SEXS exciters against ANDES
+def first_exciter_limit(sc) -> tuple[float, str]:
+    """The first sample time at which any exciter state with an anti-windup limit (every
+    bank's box_limits) sits at it, and the bank's kind; (inf, '') if none does."""
+    sim = Simulator(sc)
+    while not sim.done:
+        sim.advance(np.zeros(sim.m))
+        vt = np.hypot(*sim.model.terminal(sim.y))
+        for grp in sim.model.groups:
+            lo, hi = grp.bank.box_limits(None, vt[grp.units])
+            xs = sim.x[grp.offset: grp.offset + grp.bank.n_states]
+            if np.any((xs >= hi) | (xs <= lo)):
+                return sim.t, grp.bank.KIND
+    return np.inf, ""
+
+
+# (case, its dyr, fault bus, the models kept): IEEE 14's four ESST3A (T_A = 0: V_R
+# algebraic) and WECC's four ESST3A and eight ESDC2A (V_RMAX = 0 read as 999 on some)
+EXCITER_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4, ("GENROU", "TGOV1", "EXST1", "ESST3A")),
+                        ("wecc", "wecc_full.dyr", 10, ("GENROU", "EXST1", "ESST3A", "ESDC2A")))
+
+
+@pytest.mark.parametrize(("name", "dyr_name", "bus", "models"), EXCITER_ORACLE_CASES)
+def test_esst3a_esdc2a_dyr_equals_andes(name, dyr_name, bus, models, andes_cases, tmp_path):
+    """ESST3A and ESDC2A beside GENROU, EXST1 (and TGOV1 on IEEE 14); the stabilizers and
+    IEEEG1 governors left out of the file both tools read. The severe fault keeps every
+    anti-windup state off its limits while hard limits act: ESST3A's input clip V_IMAX on
+    IEEE 14 from 0.51 s, its V_B at V_BMAX on WECC in the fault."""
+    r = dyr_run_against_andes(andes_cases, tmp_path, name, dyr_name, set(models), bus, 0.01)
+    assert first_exciter_limit(r["scenario"])[0] == np.inf
+    assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10
+    assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01
+
+
+def kundur_sexs_dyr(andes_cases, path: Path, e_max: float) -> Path:
+    """Kundur's whole dyr with each EXDC2 record replaced by a SEXS of ANDES's
+    kundur_sexs data (T_A/T_B 0.4, T_B 5 s, K 20, T_E 0.83 s, E_MIN 0) and the given
+    E_MAX."""
+    lines = []
+    for r in read_dyr(andes_cases / "kundur" / "kundur_full.dyr"):
+        if r.bus is None:
+            continue
+        params = ("0.4", "5.0", "20.0", "0.83", "0.0", str(e_max)) \
+            if r.model.strip().upper() == "EXDC2" else r.params
+        model = "SEXS" if r.model.strip().upper() == "EXDC2" else r.model
+        lines.append(f"{r.bus} '{model}' {r.id} {' '.join(params)} /\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(lines))
+    return path
+
+
+def test_kundur_with_sexs_equals_andes(andes_cases, tmp_path):
+    """SEXS in no shipped case: Kundur's GENROU and TGOV1 with SEXS exciters. With ANDES's
+    E_MAX 5 the severe fault keeps E_FD within its limits; with E_MAX 2.2 unit 3's E_FD
+    sits at its anti-windup limit from 0.56 s, and the runs still agree to the same
+    tolerances."""
+    models = {"GENROU", "TGOV1", "SEXS"}
+    for e_max, t_lim in ((5.0, np.inf), (2.2, 0.56)):
+        dyr = kundur_sexs_dyr(andes_cases, tmp_path / f"emax{e_max}" / "kundur_sexs.dyr",
+                              e_max)
+        r = dyr_run_against_andes(andes_cases, tmp_path / f"emax{e_max}", "kundur", dyr,
+                                  models, 8, 0.01)
+        at = first_exciter_limit(r["scenario"])
+        print(f"kundur SEXS E_MAX {e_max}: E_FD at its limit from t = {at[0]:.2f} s")
+        assert at[0] == pytest.approx(t_lim)
+        assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10
+        assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01

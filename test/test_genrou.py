@@ -94,13 +94,13 @@ def test_genrou_run_keeps_synchronism_and_the_governor_acts(tmp_path):
 
 
 def test_dyr_dynamics_refuse_what_they_do_not_simulate(tmp_path):
-    path = write_case(tmp_path, full_dyr() + "3 'ESST3A' 1" + " 1.0" * 21 + " /\n")
-    with pytest.raises(UnsupportedRecordError, match=r"ESST3A at bus 3 id 1.*small\.dyr:6"):
+    path = write_case(tmp_path, full_dyr() + "3 'GENSAL' 1" + " 1.0" * 12 + " /\n")
+    with pytest.raises(UnsupportedRecordError, match=r"GENSAL at bus 3 id 1.*small\.dyr:6"):
         Simulator(load_scenario(path))
     doc = yaml.safe_load(path.read_text())
     doc["case"]["drop_unsupported"] = True
     path.write_text(yaml.safe_dump(doc))
-    with pytest.warns(UnsupportedRecordWarning, match="ESST3A"):
+    with pytest.warns(UnsupportedRecordWarning, match="GENSAL"):
         sim = Simulator(load_scenario(path))
     assert sim.model.genrou
     case = load_case(tmp_path / "small.raw")
@@ -200,3 +200,83 @@ def test_exst1_from_a_dyr_steady_with_an_exact_jacobian(tmp_path):
     with pytest.raises(ValueError, match="K_C != 0 is not simulated"):
         Simulator(load_scenario(tmp_path / "s.yaml"))
     assert doc["dynamics"] == "dyr"
+
+
+def assert_steady_with_an_exact_jacobian(tmp_path, dyr_text: str, kind: str, n_states: int,
+                                         seed: int):
+    """The dyr's exciters (one bank of `kind`): steady at the start, the Jacobian equal to
+    central differences at a perturbed point with a supplementary input u."""
+    sim = Simulator(load_scenario(write_case(tmp_path, dyr_text)))
+    model = sim.model
+    (grp,) = model.groups
+    assert (grp.bank.KIND, grp.bank.n_states) == (kind, n_states)
+    assert sim.initial_mismatch < 1e-10
+    rng = np.random.default_rng(seed)
+    x = sim.x + 1e-2 * rng.standard_normal(model.nx)
+    y = sim.y + 1e-2 * rng.standard_normal(model.ny)
+    model.u = 1e-2 * rng.standard_normal(2)
+    assert_jacobian_is_exact(model, x, y)
+    return sim
+
+
+# TR VIMAX VIMIN KM TC TB KA TA VRMAX VRMIN KG KP KI VBMAX KC XL VGMAX THETAP TM VMMAX VMMIN
+# (IEEE 14's, then one without the transducer and lead-lag, with a K_A lag state, and a
+# K_C that puts I_N on F_EX's square-root piece)
+ESST3A = (" 1 0.02 0.2 -0.2 8.0 1.0 5.0 20.0 0.0 99 -99 1.0 3.67 0.435 5.48 0.01 0.0098 3.86 "
+          "3.33 0.4 99 0.0 /\n")
+ESST3A_STATES = (" 1 0.0 0.2 -0.2 8.0 0.0 0.0 20.0 0.05 99 -99 1.0 3.67 0.435 5.48 2.0 0.0098 "
+                 "3.86 3.33 0.4 99 0.0 /\n")
+
+
+def test_esst3a_from_a_dyr_steady_with_an_exact_jacobian(tmp_path):
+    """ESST3A (spm_sim/exciters/esst3a.py): its E_FD = V_B V_M reads the terminal voltage,
+    the stator current and X_ad I_fd, so the plant's Jacobian chains through GENROU's; a
+    zero T_M is refused naming file, line and unit."""
+    sim = assert_steady_with_an_exact_jacobian(
+        tmp_path, f"1 {GENROU}3 {GENROU}1 'ESST3A'{ESST3A}3 'ESST3A'{ESST3A_STATES}",
+        "ESST3A", 3 + 2, seed=11)
+    bank = sim.model.groups[0].bank
+    assert bank.state_names == [("V_C", "V_LL", "V_M"), ("V_R", "V_M")]
+    ifd, stator = sim.model.stator_inputs(sim.model.stator(sim.x, sim.y), sim.x, sim.y,
+                                          sim.model.groups[0].units)
+    i_n = bank._source(stator, ifd)["i_n"]
+    assert i_n[0] < 0.433 < i_n[1] < 0.75  # F_EX's linear and square-root pieces
+    (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}1 'ESST3A'"
+                                        + ESST3A.replace(" 3.33 0.4 ", " 3.33 0.0 "))
+    with pytest.raises(CaseFileError, match=r"small\.dyr:3: ESST3A at bus 1 id 1: ESST3A unit "
+                       r"0: T_M must be > 0"):
+        Simulator(load_scenario(tmp_path / "s.yaml"))
+
+
+def test_esdc2a_from_a_dyr_steady_with_an_exact_jacobian(tmp_path):
+    """ESDC2A (the DC1C bank, spm_sim/exciters/dc1c.py ESDC2ABank): saturated, V_RMAX = 0
+    read as 999 (times V_T), no transducer state (ANDES's ESDC2A feeds the bus voltage to
+    its error); TF1 = 0 is refused."""
+    # TR KA TA TB TC VRMAX VRMIN KE TE KF TF1 Switch E1 SE1 E2 SE2 (WECC's unit at bus 10)
+    rec = " 1 0.02 50.0 0.05 0.02 0.0 0.0 -3.0 0.0 0.512 0.07 1.3 0 3.9825 0.5 5.31 1.049 /\n"
+    limited = rec.replace(" 0.0 -3", " 5.0 -3")
+    sim = assert_steady_with_an_exact_jacobian(
+        tmp_path, f"1 {GENROU}3 {GENROU}1 'ESDC2A'{rec}3 'ESDC2A'{limited}", "ESDC2A", 2 * 4,
+        seed=13)
+    bank = sim.model.groups[0].bank
+    assert bank.state_names[0] == ("V_LL", "V_R", "E_FD", "X_F")
+    assert bank.params["V_RMAX"].tolist() == [999.0, 5.0]
+    (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}1 'ESDC2A'"
+                                        + rec.replace(" 0.07 1.3 ", " 0.07 0.0 "))
+    with pytest.raises(CaseFileError, match=r"small\.dyr:3: ESDC2A at bus 1 id 1: ESDC2A unit "
+                       r"0: T_F \(TF1\) must be > 0"):
+        Simulator(load_scenario(tmp_path / "s.yaml"))
+
+
+def test_sexs_from_a_dyr_steady_with_an_exact_jacobian(tmp_path):
+    """SEXS (spm_sim/exciters/sexs.py) with and without its lead-lag state (T_B = 0);
+    T_E = 0 is refused."""
+    # TA/TB TB K TE EMIN EMAX (ANDES's kundur_sexs data; the second without a lead-lag)
+    rec, no_ll = " 1 0.4 5.0 20.0 0.83 0.0 5.0 /\n", " 1 0.4 0.0 20.0 0.5 -5.0 5.0 /\n"
+    assert_steady_with_an_exact_jacobian(
+        tmp_path, f"1 {GENROU}3 {GENROU}1 'SEXS'{rec}3 'SEXS'{no_ll}", "SEXS", 3, seed=17)
+    (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}3 'SEXS'"
+                                        + rec.replace(" 0.83 ", " 0.0 "))
+    with pytest.raises(CaseFileError, match=r"small\.dyr:3: SEXS at bus 3 id 1: SEXS unit 0: "
+                       r"T_E must be > 0"):
+        Simulator(load_scenario(tmp_path / "s.yaml"))
