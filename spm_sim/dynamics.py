@@ -10,8 +10,9 @@ Values given on a unit override those of its `type`. Reactances in pu and H (MW*
 
 A PSS/E dyr file (a `.dyr` path, with the raw case it goes with) is read instead by
 load_dyr_dynamics: GENROU and GENCLS machines (spm_sim.genrou), IEEEX1, EXDC2, EXST1 exciters
-(spm_sim.exciters, DC1C banks with ANDES's variations) and TGOV1 governors
-(spm_sim.governors), their parameters mapped as ANDES's dyr reader maps them
+(spm_sim.exciters, DC1C banks with ANDES's variations), TGOV1 and IEEEG1 governors
+(spm_sim.governors) and IEEEST, ST2CUT stabilizers (spm_sim.stabilizers), their parameters
+mapped as ANDES's dyr reader maps them
 (andes/io/psse-dyr.yaml: x''_q = x''_d, r_a = the raw generator's ZSORCE R, M = 2H,
 everything from MBASE to the system base). Any other model in the file is refused, naming
 model, file and line, or (with the case's drop_unsupported) left out with a warning listing
@@ -30,10 +31,11 @@ import yaml
 from spm_sim.case import Case, CaseSpec, load_case, resolve_case
 from spm_sim.case_io import CaseFileError, Unsupported, settle_unsupported
 from spm_sim.genrou import GenrouParams
-from spm_sim.governors import TGOV1_FIELDS, Tgov1Params
+from spm_sim.governors import IEEEG1_FIELDS, TGOV1_FIELDS, Ieeeg1Params, Tgov1Params
 from spm_sim.paths import config_dir, read_yaml
 from spm_sim.psse_dyr import SIMULATED, read_dyr
 from spm_sim.psse_raw import generator_sources
+from spm_sim.stabilizers import FIELDS as STABILIZER_FIELDS
 from spm_sim.units import machine_to_system_impedance, machine_to_system_inertia
 
 MACHINE_KEYS = ("xd", "xq", "xd_p", "xq_p", "Td0_p", "Tq0_p", "H", "D")
@@ -83,6 +85,10 @@ class MachineData:
     genrou: GenrouParams | None = None  # all machines GENROU (from a dyr file)
     governor_units: np.ndarray | None = None  # machine indices with a TGOV1, bank order
     tgov1: Tgov1Params | None = None
+    ieeeg1_units: np.ndarray | None = None  # machine indices with an IEEEG1, bank order
+    ieeeg1: Ieeeg1Params | None = None
+    # stabilizer model -> (machine indices, per unit its dyr parameters and SN_SB = S_n/S_b)
+    stabilizers: dict[str, tuple[np.ndarray, list[dict[str, float]]]] | None = None
 
     def __len__(self) -> int:
         return len(self.bus)
@@ -255,6 +261,7 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
     machines: dict[int, dict[str, float]] = {}
     governors: dict[int, dict[str, float]] = {}
     exciters: dict[int, dict[str, float]] = {}
+    stabilizers: dict[int, dict[str, float]] = {}
     bad: list[Unsupported] = []
     for rec in read_dyr(path):
         model = rec.model.upper()
@@ -271,8 +278,13 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         table, fields = {"GENROU": (machines, GENROU_FIELDS),
                          "GENCLS": (machines, GENCLS_FIELDS),
                          "TGOV1": (governors, TGOV1_FIELDS),
+                         "IEEEG1": (governors, IEEEG1_FIELDS),
+                         "IEEEST": (stabilizers, STABILIZER_FIELDS["IEEEST"]),
+                         "ST2CUT": (stabilizers, STABILIZER_FIELDS["ST2CUT"]),
                          "EXST1": (exciters, EXST1_FIELDS)}.get(model,
                                                                 (exciters, DC_EXCITER_FIELDS))
+        if model == "IEEEG1":
+            rec = _single_shaft(path, rec)
         if row in table:
             raise CaseFileError(path, rec.line, f"a second {table[row]['model']} for the "
                                 f"unit at bus {rec.bus} id {rec.id} ({model})")
@@ -289,11 +301,14 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         raise DynamicsError(f"{path}: exciter at line(s) "
                             f"{[exciters[g]['line'] for g in on_classical]}"
                             " on a GENCLS unit (a constant E': no field to drive)")
-    orphans = sorted((set(governors) | set(exciters)) - set(machines))
+    orphans = sorted((set(governors) | set(exciters) | set(stabilizers)) - set(machines))
     if orphans:
-        lines = [(governors.get(g) or exciters[g])["line"] for g in orphans]
-        raise DynamicsError(f"{path}: governor or exciter at line(s) {lines} for a unit "
-                            "without a machine record")
+        lines = [(governors.get(g) or exciters.get(g) or stabilizers[g])["line"]
+                 for g in orphans]
+        raise DynamicsError(f"{path}: governor, exciter or stabilizer at line(s) {lines} for "
+                            "a unit without a machine record")
+    _settle_stabilizers_without_exciter(path, stabilizers, exciters, sources,
+                                        drop_unsupported)
     rows = [int(g) for g in online]
     mva = np.array([sources[g].mbase for g in rows])
     to_sys = case.base_mva / mva  # impedances; powers scale by its inverse
@@ -318,17 +333,8 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         Td10=col("Td10"), Tq10=col("Tq10"), Td20=col("Td20"), Tq20=col("Tq20"),
         S10=col("S10"), S12=col("S12"), H=col("H") / to_sys, D=col("D") / to_sys,
         classical=classical)
-    gov_units = np.array([j for j, g in enumerate(rows) if g in governors], dtype=int)
-    tgov1 = None
-    if len(gov_units):
-        gd = [governors[rows[j]] for j in gov_units]
-        k = to_sys[gov_units]
-
-        def gcol(key: str) -> np.ndarray:
-            return np.array([d[key] for d in gd])
-        tgov1 = Tgov1Params(R=gcol("R") * k, T1=gcol("T1"), VMAX=gcol("VMAX") / k,
-                            VMIN=gcol("VMIN") / k, T2=gcol("T2"), T3=gcol("T3"),
-                            Dt=gcol("Dt") / k)
+    tgov1, gov_units, ieeeg1, g1_units = _governor_params(path, rows, governors, sources,
+                                                          to_sys)
     exc = [exciters.get(g) for g in rows]
     return MachineData(
         gen_rows=online.copy(), bus=case.gen["GEN_BUS"][online].astype(int), mva=mva,
@@ -338,4 +344,83 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
                         if e else {} for e in exc],
         unit_type=[machines[g]["model"] for g in rows], source=path, genrou=gr,
         governor_units=gov_units,
-        tgov1=tgov1)
+        tgov1=tgov1, ieeeg1_units=g1_units, ieeeg1=ieeeg1,
+        stabilizers=_stabilizer_table(rows, stabilizers, sources, to_sys))
+
+
+def _unit_name(rec_or_src, line: int | None = None, path: Path | None = None) -> str:
+    where = f" ({path}:{line})" if path is not None else ""
+    return f"at bus {rec_or_src.bus} id {str(rec_or_src.id).strip().strip(chr(39))}{where}"
+
+
+def _single_shaft(path: Path, rec):
+    """An IEEEG1 record with its second machine (BUS2, ID2) checked absent and ID2 as the
+    number 0; the double-shaft form is not modelled (spm_sim.governors.Ieeeg1Bank)."""
+    if rec.n_params < 2:
+        return rec
+    try:
+        bus2 = int(float(rec.params[0]))
+    except ValueError as exc:
+        raise CaseFileError(path, rec.line, f"IEEEG1 at bus {rec.bus}: BUS2 {exc}") from exc
+    if bus2 != 0:
+        raise DynamicsError(f"{path}:{rec.line}: IEEEG1 {_unit_name(rec)}: a second machine "
+                            f"(BUS2 = {bus2}, the double-shaft form) is not modelled")
+    return replace(rec, params=(rec.params[0], "0", *rec.params[2:]))
+
+
+def _settle_stabilizers_without_exciter(path: Path, stabilizers: dict, exciters: dict,
+                                        sources, drop: bool) -> None:
+    """A stabilizer acts through its unit's exciter: without a simulated one it is refused,
+    or left out with drop_unsupported (ANDES needs the exciter as well)."""
+    alone = sorted(set(stabilizers) - set(exciters))
+    bad = [Unsupported(f"dyr model {stabilizers[g]['model']} {_unit_name(sources[g])}: its "
+                       "unit has no simulated exciter", path, int(stabilizers[g]["line"]))
+           for g in alone]
+    for g in alone:
+        del stabilizers[g]
+    settle_unsupported(bad, drop, "Use 'case: {raw: FILE, dyr: FILE, drop_unsupported: true}' "
+                       "to run without them.")
+
+
+def _governor_params(path: Path, rows: list[int], governors: dict, sources, to_sys
+                     ) -> tuple[Tgov1Params | None, np.ndarray, Ieeeg1Params | None,
+                                np.ndarray]:
+    """TGOV1 and IEEEG1 data on the system base, with their machine indices."""
+    def units_of(model: str) -> np.ndarray:
+        return np.array([j for j, g in enumerate(rows)
+                         if governors.get(g, {}).get("model") == model], dtype=int)
+
+    def cols(units: np.ndarray):
+        gd = [governors[rows[j]] for j in units]
+        return lambda key: np.array([d[key] for d in gd])
+    tgov1 = ieeeg1 = None
+    t_units, g_units = units_of("TGOV1"), units_of("IEEEG1")
+    if len(t_units):
+        k, gcol = to_sys[t_units], cols(t_units)
+        tgov1 = Tgov1Params(R=gcol("R") * k, T1=gcol("T1"), VMAX=gcol("VMAX") / k,
+                            VMIN=gcol("VMIN") / k, T2=gcol("T2"), T3=gcol("T3"),
+                            Dt=gcol("Dt") / k)
+    if len(g_units):
+        k, gcol = to_sys[g_units], cols(g_units)
+        same = {n: gcol(n) for n in ("T1", "T2", "T3", "UO", "UC", "T4", "T5", "T6", "T7",
+                                     "K1", "K2", "K3", "K4", "K5", "K6", "K7", "K8")}
+        names = tuple(_unit_name(sources[rows[j]], int(governors[rows[j]]["line"]), path)
+                      for j in g_units)
+        ieeeg1 = Ieeeg1Params(K=gcol("K") / k, PMAX=gcol("PMAX") / k, PMIN=gcol("PMIN") / k,
+                              units=names, **same)
+    # the two banks' units in machine order (the plant takes one group per bank)
+    return tgov1, t_units, ieeeg1, g_units
+
+
+def _stabilizer_table(rows: list[int], stabilizers: dict, sources, to_sys
+                      ) -> dict[str, tuple[np.ndarray, list[dict[str, float]]]]:
+    """Stabilizer model -> (machine indices, per unit its parameters, SN_SB and NAME)."""
+    out: dict[str, tuple[np.ndarray, list[dict[str, float]]]] = {}
+    for model in STABILIZER_FIELDS:
+        units = np.array([j for j, g in enumerate(rows)
+                          if stabilizers.get(g, {}).get("model") == model], dtype=int)
+        if len(units):
+            out[model] = (units, [
+                {k: v for k, v in stabilizers[rows[j]].items() if k not in ("model",)}
+                | {"SN_SB": 1.0 / float(to_sys[j])} for j in units])
+    return out

@@ -23,7 +23,8 @@ from spm_sim.case_io import CaseFileError, Unsupported, settle_unsupported
 KNOWN = ("GENCLS", "GENROU", "GENSAL", "IEEEX1", "EXST1", "ESST3A", "ESDC2A", "EXDC2",
          "SEXS", "TGOV1", "IEEEG1", "IEEEST", "ST2CUT")
 # the models a scenario's dynamics: dyr simulates (spm_sim.dynamics.load_dyr_dynamics)
-SIMULATED = ("GENROU", "GENCLS", "TGOV1", "IEEEX1", "EXDC2", "EXST1")
+SIMULATED = ("GENROU", "GENCLS", "TGOV1", "IEEEX1", "EXDC2", "EXST1", "IEEEG1", "IEEEST",
+             "ST2CUT")
 
 
 @dataclass(frozen=True)

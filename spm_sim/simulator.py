@@ -53,7 +53,7 @@ from spm_sim.dynamics import (
 from spm_sim.events import Event, apply_event, event_record
 from spm_sim.exciters import field_voltage_limits, make_exciter_bank
 from spm_sim.genrou import GenrouBank
-from spm_sim.governors import Tgov1Bank
+from spm_sim.governors import Ieeeg1Bank, Tgov1Bank
 from spm_sim.interface import machine_names
 from spm_sim.loads import LoadModel
 from spm_sim.machines import MachineBank, MachineInit
@@ -63,7 +63,14 @@ from spm_sim.paths import software_version
 from spm_sim.powerflow import PowerFlowResult, run_power_flow
 from spm_sim.scenario import Scenario, load_scenario
 from spm_sim.sparse_lu import DEFAULT_BACKEND as DEFAULT_LU
-from spm_sim.spm_model import WITH_EXCITERS, ExciterGroup, GovernorGroup, SPMModel
+from spm_sim.spm_model import (
+    WITH_EXCITERS,
+    ExciterGroup,
+    GovernorGroup,
+    SPMModel,
+    StabilizerGroup,
+)
+from spm_sim.stabilizers import BANKS as STABILIZER_BANKS
 from spm_sim.trajectory import RunMetadata, Trajectory, TrajectoryRecorder
 
 log = logging.getLogger(__name__)
@@ -146,10 +153,24 @@ def initial_machines(case: Case, dyn: MachineData, pf: PowerFlowResult, machine_
 
 
 def _make_governor_groups(dyn: MachineData) -> list[GovernorGroup]:
-    """The units' TGOV1 governors (a dyr file's), one bank."""
-    if dyn.tgov1 is None or dyn.governor_units is None or not len(dyn.governor_units):
-        return []
-    return [GovernorGroup(bank=Tgov1Bank(dyn.tgov1), units=dyn.governor_units.copy())]
+    """The units' governors (a dyr file's): one TGOV1 bank, one IEEEG1 bank."""
+    groups = []
+    if dyn.tgov1 is not None and dyn.governor_units is not None and len(dyn.governor_units):
+        groups.append(GovernorGroup(bank=Tgov1Bank(dyn.tgov1), units=dyn.governor_units.copy()))
+    if dyn.ieeeg1 is not None and dyn.ieeeg1_units is not None and len(dyn.ieeeg1_units):
+        groups.append(GovernorGroup(bank=Ieeeg1Bank(dyn.ieeeg1), units=dyn.ieeeg1_units.copy()))
+    return groups
+
+
+def _make_stabilizer_groups(dyn: MachineData) -> list[StabilizerGroup]:
+    """The units' stabilizers (a dyr file's), one bank per model."""
+    groups = []
+    for kind, (units, params) in sorted((dyn.stabilizers or {}).items()):
+        names = [f"at bus {dyn.bus[j]} ({dyn.source}:{int(p['line'])})"
+                 for j, p in zip(units, params, strict=True)]
+        bank = STABILIZER_BANKS[kind](params, np.array([p["SN_SB"] for p in params]), names)
+        groups.append(StabilizerGroup(bank=bank, units=units.copy()))
+    return groups
 
 
 def scenario_case(case: str | CaseSpec, load_scale: float = 1.0) -> Case:
@@ -197,7 +218,7 @@ class Simulator:
         groups = _make_exciter_groups(dyn, sc)
         self.model = SPMModel(self.machines, case.n_bus, self.net.ybus(), self.loads,
                               sc.exciter_input, init.efd, init.pm, groups,
-                              _make_governor_groups(dyn))
+                              _make_governor_groups(dyn), _make_stabilizer_groups(dyn))
         m = self.m
         x = np.zeros(self.model.nx)
         x[:m] = init.delta
@@ -214,6 +235,10 @@ class Simulator:
             x[grp.offset: grp.offset + grp.bank.n_states] = grp.bank.initialize(
                 init.efd[grp.units], vt0[grp.units], ifd0[grp.units])
         y = np.concatenate([v.real, v.imag])
+        te0 = self.model.stator(x, y).te if self.model.stabilizers else None
+        for stab in self.model.stabilizers:  # steady at ω = 0 and the machines' τ_e0
+            x[stab.offset: stab.offset + stab.bank.n_states] = stab.bank.initialize(
+                np.zeros(len(stab.units)), te0[stab.units])
         self.x, self.y = x, y
         self.init = init
         solver_cfg = sc.solver

@@ -2,12 +2,18 @@
 balance in rectangular coordinates (algebraic y = [V_r; V_i] of every bus).
 
     x = [δ (m), ω (m), E'_d (m), E'_q (m), [ψ_kd (m), ψ_kq (m)], exciter states (stacked
-         per bank), governor states (stacked per bank)]
+         per bank), governor states (stacked per bank), stabilizer states (per bank)]
 (ψ_kd, ψ_kq: GENROU's damper fluxes, spm_sim.genrou, present with that machine bank only.)
     g(x, y) = Y V - C I_gen(x, V) + I_load,nonlinear(V) = 0      (2N real equations)
 with Y the lossy Π-model Ybus incl. constant-impedance loads and fault shunts, in real form
 [[G, -B], [B, G]]. Residual and Jacobian are assembled vectorized over machines; the
 Jacobian's sparsity pattern is fixed between network changes.
+
+Exciter input hook: every exciter bank takes u = the controller's u plus the unit's
+stabilizer output V_SS (spm_sim.stabilizers; 0 without one) at its summing junction
+(``exciter_inputs``), and the bank's df/du (the third matrix of its ``jacobian``) carries
+V_SS's dependence on the stabilizer's states, ω and τ_e into the Jacobian. A bank needs
+nothing else to take a stabilizer.
 
 A tripped unit (trip(j), the gen_trip event: its breaker open) has zero stator current, so it
 drops out of C I_gen, and all its states (δ, ω, E'_d, E'_q and its exciter's) are frozen:
@@ -26,11 +32,12 @@ import scipy.sparse as sp
 
 from spm_sim.exciters import ExciterBank
 from spm_sim.genrou import D_DELTA, D_ED, D_EQ, D_KD, D_KQ, D_VI, D_VR, GenrouBank
-from spm_sim.governors import Tgov1Bank
+from spm_sim.governors import Ieeeg1Bank, Tgov1Bank
 from spm_sim.interface import MachineId
 from spm_sim.loads import LoadModel
 from spm_sim.machines import MachineBank, StatorQuantities
 from spm_sim.network import real_current_matrix
+from spm_sim.stabilizers import StabilizerBank
 from spm_sim.units import OMEGA_S
 
 # Where u enters and what drives E_fd (scenario key exciter_input):
@@ -56,7 +63,17 @@ class ExciterGroup:
 class GovernorGroup:
     """One governor bank (spm_sim.governors) and the machines whose τ_m it gives."""
 
-    bank: Tgov1Bank
+    bank: Tgov1Bank | Ieeeg1Bank
+    units: np.ndarray  # machine indices (0-based), in bank order
+    offset: int = 0
+
+
+@dataclass
+class StabilizerGroup:
+    """One stabilizer bank (spm_sim.stabilizers) and the machines whose exciter its V_SS
+    feeds."""
+
+    bank: StabilizerBank
     units: np.ndarray  # machine indices (0-based), in bank order
     offset: int = 0
 
@@ -67,7 +84,8 @@ class SPMModel:
     def __init__(self, machines: MachineBank, n_bus: int, ybus: sp.spmatrix, loads: LoadModel,
                  exciter_input: str, efd0: np.ndarray, pm: np.ndarray,
                  groups: list[ExciterGroup],
-                 governors: list[GovernorGroup] | None = None):
+                 governors: list[GovernorGroup] | None = None,
+                 stabilizers: list[StabilizerGroup] | None = None):
         if exciter_input not in EXCITER_INPUTS:
             raise ValueError(f"exciter_input '{exciter_input}' not one of {EXCITER_INPUTS}")
         self.mach = machines
@@ -89,6 +107,11 @@ class SPMModel:
         for gov in self.governors:
             gov.offset = off
             off += int(gov.bank.n_states)
+        # a stabilizer only acts through an exciter bank (none in the modes without them)
+        self.stabilizers = list(stabilizers or []) if self.groups and self.genrou else []
+        for stab in self.stabilizers:
+            stab.offset = off
+            off += int(stab.bank.n_states)
         self.nx = off
         # per state: limits by the trapezoid target (spm_sim.dae), for the banks that never
         # freeze their derivatives (the dyr models, ANDES's AntiWindup)
@@ -135,10 +158,10 @@ class SPMModel:
         self._frozen[[j, m + j, 2 * m + j, 3 * m + j]] = True
         if self.genrou:
             self._frozen[[4 * m + j, 5 * m + j]] = True
-        for gov in self.governors:
+        for gov in [*self.governors, *self.stabilizers]:
             k = np.flatnonzero(gov.units == j)
             if len(k):
-                self._frozen[gov.offset + k[0] + np.array([0, gov.bank.n_units])] = True
+                self._frozen[gov.offset + gov.bank.unit_states(int(k[0]))] = True
         for grp in self.groups:
             k = np.flatnonzero(grp.units == j)
             if len(k):
@@ -197,6 +220,26 @@ class SPMModel:
             pm[gov.units] = gov.bank.torque(x[sl], omega[gov.units])
         return pm
 
+    def stabilizer_output(self, x: np.ndarray, st) -> tuple[np.ndarray, list[np.ndarray]]:
+        """V_SS per machine (0 without a stabilizer) at x and the stator point st, and per
+        stabilizer group the slope of its output limit."""
+        vss = np.zeros(self.m)
+        slopes = []
+        omega = x[self.m:2 * self.m]
+        for stab in self.stabilizers:
+            u_ = stab.units
+            xs = x[stab.offset: stab.offset + stab.bank.n_states]
+            vss[u_], slope = stab.bank.output(xs, omega[u_], st.te[u_])
+            slopes.append(slope)
+        return vss, slopes
+
+    def exciter_inputs(self, x: np.ndarray, st) -> np.ndarray:
+        """Every unit's exciter input u at its summing junction: the controller's u plus
+        its stabilizer's V_SS (module docstring)."""
+        if not self.stabilizers:
+            return self.u
+        return self.u + self.stabilizer_output(x, st)[0]
+
     def efd(self, x: np.ndarray) -> np.ndarray:
         if self.exciter_input == "none" or self.mach.classical:
             return self.efd0.copy()
@@ -227,13 +270,17 @@ class SPMModel:
         for gov in self.governors:
             sl = slice(gov.offset, gov.offset + gov.bank.n_states)
             f[sl] = gov.bank.derivatives(x[sl], omega[gov.units])
+        for stab in self.stabilizers:
+            sl = slice(stab.offset, stab.offset + stab.bank.n_states)
+            f[sl] = stab.bank.derivatives(x[sl], omega[stab.units], st.te[stab.units])
         if self.groups:
             vt = np.sqrt(vr * vr + vi * vi)
             ifd = self.field_current(st, x)
+            u_in = self.exciter_inputs(x, st)
             for grp in self.groups:
                 sl = slice(grp.offset, grp.offset + grp.bank.n_states)
                 u_ = grp.units
-                f[sl] = grp.bank.derivatives(x[sl], vt[u_], self.u[u_], ifd[u_])
+                f[sl] = grp.bank.derivatives(x[sl], vt[u_], u_in[u_], ifd[u_])
         if not self.online.all():
             f[self._frozen] = 0.0
         g = self.ymat @ y
@@ -315,14 +362,19 @@ class SPMModel:
             add(i_eq, i_eq, -mach.xd / (mach.xdp * mach.td0))
             for col, key in ((i_dl, "vq_delta"), (c_vr, "vq_vr"), (c_vi, "vq_vi")):
                 add(i_eq, col, a_q * p[key])
+        dvss = self._stabilizer_rows(x, st, add, c_vr, c_vi) if self.stabilizers else None
         if self.groups:
             vt = np.sqrt(vr * vr + vi * vi)
             ifd = self.field_current(st, x)
+            u_in = self.exciter_inputs(x, st)
             for grp in self.groups:
                 bank = grp.bank
                 u_ = grp.units
                 xs = x[grp.offset: grp.offset + bank.n_states]
-                dfdx, dfdvt = bank.jacobian(xs, vt[u_], self.u[u_], ifd[u_])[:2]
+                dfdx, dfdvt, dfdu = bank.jacobian(xs, vt[u_], u_in[u_], ifd[u_])
+                if dvss is not None:  # u = u_controller + V_SS(x, y)
+                    r, c, v = _triplets(sp.csr_matrix(dfdu) @ dvss[u_])
+                    add(r + grp.offset, c, v)
                 r, c, v = _triplets(dfdx)
                 add(r + grp.offset, c + grp.offset, v)
                 r, c, v = _triplets(dfdvt)
@@ -382,19 +434,44 @@ class SPMModel:
 
     def _governor_rows(self, gov: GovernorGroup, x: np.ndarray, add) -> None:
         """A governor bank's rows, and its τ_m in the machines' ω rows."""
-        n, m, u_ = gov.bank.n_units, self.m, gov.units
-        i_pv = gov.offset + np.arange(n)
-        i_ll = i_pv + n
+        m, u_, off = self.m, gov.units, gov.offset
         i_om = m + u_
-        d = gov.bank.jacobian(x[gov.offset: gov.offset + gov.bank.n_states], x[i_om])
-        add(i_pv, i_pv, d["pv_pv"])
-        add(i_pv, i_om, d["pv_omega"])
-        add(i_ll, i_pv, d["ll_pv"])
-        add(i_ll, i_ll, d["ll_ll"])
+        d = gov.bank.jacobian_triplets(x[off: off + gov.bank.n_states], x[i_om])
+        add(d.fx[0] + off, d.fx[1] + off, d.fx[2])
+        add(d.fw[0] + off, i_om[d.fw[1]], d.fw[2])
         k = self.mach.k_omega[u_]
-        add(i_om, i_pv, k * d["tm_pv"])
-        add(i_om, i_ll, k * d["tm_ll"])
-        add(i_om, i_om, k * d["tm_omega"])
+        add(i_om[d.tx[0]], d.tx[1] + off, k[d.tx[0]] * d.tx[2])
+        add(i_om, i_om, k * d.tw)
+
+    def _stabilizer_rows(self, x: np.ndarray, st, add, c_vr: np.ndarray, c_vi: np.ndarray
+                         ) -> sp.csr_matrix:
+        """The stabilizer banks' rows; returns dV_SS/d[x; y] (m × (nx + ny), a fixed
+        pattern) for the exciter rows. τ_e's gradient: GENROU's (st.grad["te"])."""
+        m = self.m
+        te_cols = self._genrou_columns(c_vr, c_vi)
+        g_te = st.grad["te"]
+        slopes = self.stabilizer_output(x, st)[1]
+        rows, cols, vals = [], [], []
+        for stab, slope in zip(self.stabilizers, slopes, strict=True):
+            b, u_, off = stab.bank, stab.units, stab.offset
+            r, c, v = _triplets(b.A)
+            add(r + off, c + off, v)
+            s_units = u_[b._unit_of]  # the machine of each stabilizer state
+            i_s = off + np.arange(b.n_states)
+            add(i_s, m + s_units, b.b_omega)
+            for i_in, col in enumerate(te_cols):
+                add(i_s, col[s_units], b.b_te * g_te[i_in][s_units])
+            # V_SS = slope (C x + d_ω ω + d_τ τ_e)
+            rows += [s_units, u_]
+            cols += [i_s, m + u_]
+            vals += [slope[b._unit_of] * b.c, slope * b.d[:, 0]]
+            for i_in, col in enumerate(te_cols):
+                rows.append(u_)
+                cols.append(col[u_])
+                vals.append(slope * b.d[:, 1] * g_te[i_in][u_])
+        n = self.nx + self.ny
+        return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                     np.concatenate(cols))), shape=(m, n))
 
     def begin_step(self, x: np.ndarray, y: np.ndarray) -> None:
         """The exciter and governor banks' non-windup limits at the start of a step
