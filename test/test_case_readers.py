@@ -195,9 +195,10 @@ def test_kundur_gencls_runs_offline_and_equals_andes(andes_cases, tmp_path):
 
 # ------------------------------ GENROU and TGOV1 from ANDES's dyr files, against ANDES itself
 def write_dyr_subset(records, models: set[str], path: Path) -> list[str]:
-    """A dyr file of the records of `models` only (the same file for both tools); the models
-    left out, as 'MODEL@bus'."""
-    kept = [r for r in records if r.bus is not None and r.model.upper() in models]
+    """A dyr file of the records of `models` only (the same file for both tools; 'MODEL@bus'
+    keeps one unit's record of a model); the models left out, as 'MODEL@bus'."""
+    kept = [r for r in records if r.bus is not None and (
+        r.model.upper() in models or f"{r.model.upper()}@{r.bus}" in models)]
     path.write_text("".join(f"{r.bus} '{r.model}' {r.id} {' '.join(r.params)} /\n"
                             for r in kept))
     return [f"{r.model}@{r.bus}" for r in records if r not in kept]
@@ -215,16 +216,18 @@ def machine_id(value) -> str:
 
 def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str,
                           models: set[str], bus: int, x_fault: float, raw: Path | None = None,
-                          andes_tol: float = 1e-10) -> dict:
+                          andes_tol: float = 1e-10, extra_records: str = "") -> dict:
     """ANDES's raw file (or `raw`) and the `models` records of its dyr with `dynamics: dyr`:
     a 0.1 s bus fault (reactance x_fault), 5 s at h = 0.01 s, the implicit trapezoid in both
     tools; ANDES reads the same files with its own parsers and dyr mapping
-    (scripts/andes_oracle.build_from_files). The differences per sample, and our run."""
+    (scripts/andes_oracle.build_from_files); `extra_records` (dyr text) join the file. The
+    differences per sample, and our run."""
     andes_env = load_script("andes_env")
     tmp_path.mkdir(parents=True, exist_ok=True)
     raw = raw or andes_cases / name / f"{name}.raw"
     dyr = tmp_path / f"{name}_subset.dyr"
     left_out = write_dyr_subset(read_dyr(andes_cases / name / dyr_name), models, dyr)
+    dyr.write_text(dyr.read_text() + extra_records)
     (tmp_path / "s.yaml").write_text(yaml.safe_dump({
         "name": f"{name}_dyr_fault{bus}", "case": {"raw": str(raw), "dyr": str(dyr)},
         "dynamics": "dyr", "load_model": {"kind": "impedance"}, "h": 0.01,
@@ -268,7 +271,7 @@ def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str,
 
 # (case, its dyr, fault bus, the models kept): IEEE 14's GENROU have saturation (S(1.0) =
 # 0.09), Kundur's not, its unit at bus 2 an EXST1; WECC's GENCLS file (29 classical units)
-DYR_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4, ("GENROU", "TGOV1", "EXST1")),
+DYR_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4, ("GENROU", "TGOV1", "EXST1", "IEEEG1")),
                     ("kundur", "kundur_full.dyr", 8, ("GENROU", "TGOV1")),
                     ("wecc", "wecc_gencls.dyr", 10, ("GENCLS",)))
 
@@ -276,9 +279,8 @@ DYR_ORACLE_CASES = (("ieee14", "ieee14.dyr", 4, ("GENROU", "TGOV1", "EXST1")),
 @pytest.mark.parametrize(("name", "dyr_name", "bus", "models"), DYR_ORACLE_CASES)
 def test_genrou_gencls_tgov1_dyr_equals_andes(name, dyr_name, bus, models, andes_cases,
                                               tmp_path):
-    """Machines, TGOV1 and EXST1 (the other exciters, the stabilizers and IEEEG1 governors
-    left out of the file both tools read: those units' E_fd and τ_m stay constant in
-    both)."""
+    """Machines, TGOV1, IEEEG1 and EXST1 (the other exciters and the stabilizers left out of
+    the file both tools read: those units' E_fd stays constant in both)."""
     r = dyr_run_against_andes(andes_cases, tmp_path, name, dyr_name, set(models), bus, 0.01)
     # the run moves well beyond the tolerances: the comparison means something
     assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10
@@ -322,6 +324,109 @@ def test_kundur_full_dyr_with_exdc2_equals_andes(andes_cases, tmp_path):
     assert 0.5 < t_lim < 0.6
     assert hard["d_omega"][before].max() < 1e-8
     assert hard["d_omega"].max() < 1e-4 and hard["d_angle"].max() < 0.5
+
+
+def stabilizer_peaks(sc) -> np.ndarray:
+    """Per machine, the largest |V_SS| of its stabilizer over a run (0 without one)."""
+    sim = Simulator(sc)
+    peak = np.zeros(sim.m)
+    while not sim.done:
+        sim.advance(np.zeros(sim.m))
+        out = sim.model.stabilizer_output(sim.x, sim.model.stator(sim.x, sim.y))[0]
+        peak = np.maximum(peak, np.abs(out))
+    return peak
+
+
+def test_ieee14_st2cut_on_its_exst1_unit_equals_andes(andes_cases, tmp_path):
+    """IEEE 14's own ST2CUT of the EXST1 unit at bus 2 (speed input, its output clipped at
+    LSMAX = 0.05 during the fault) with the machines, TGOV1 and IEEEG1 governors: within
+    1e-5 pu and 0.01 deg of ANDES. (Its other stabilizers sit on ESST3A units: left out.)"""
+    models = {"GENROU", "TGOV1", "EXST1", "IEEEG1", "ST2CUT@2"}
+    r = dyr_run_against_andes(andes_cases, tmp_path, "ieee14", "ieee14.dyr", models, 4, 0.01)
+    peak = stabilizer_peaks(r["scenario"])
+    print(f"ieee14 ST2CUT@2: max |V_SS| {peak[1]:.3f} pu")
+    assert peak[1] > 0.01  # the stabilizer acts (it reaches its LSMAX = 0.05)
+    assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10
+    assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01
+
+
+def ieeeg1_limit_times(sc) -> tuple[float, float]:
+    """The first sample times at which an IEEEG1's valve speed is at a rate limit and its
+    valve position at P_MAX or P_MIN (inf: never)."""
+    sim = Simulator(sc)
+    (gov,) = [g for g in sim.model.governors if g.bank.KIND == "IEEEG1"]
+    bank, t_rate, t_pos = gov.bank, np.inf, np.inf
+    while not sim.done:
+        sim.advance(np.zeros(sim.m))
+        xs = sim.x[gov.offset: gov.offset + bank.n_states]
+        if not bank._valve_speed(xs, sim.x[sim.m + gov.units])[1].all():
+            t_rate = min(t_rate, sim.t)
+        pos = xs[bank._i_p]
+        if np.any((pos >= bank.p.PMAX - 1e-12) | (pos <= bank.p.PMIN + 1e-12)):
+            t_pos = min(t_pos, sim.t)
+    return t_rate, t_pos
+
+
+def test_ieee14_ieeeg1_at_its_limits_equals_andes(andes_cases, tmp_path):
+    """IEEE 14's IEEEG1 records with tight limits (U_O = -U_C = 0.05 pu/s, P_MAX = 0.41 pu
+    just above τ_m0 = 0.4): the valve speed at its rate limit from 0.59 s, the valve position
+    at its anti-windup P_MAX from 2.2 s; still within 1e-5 pu and 0.01 deg of ANDES."""
+    rec = ("{} 'IEEEG1' 1 0 0 20.0 0.1 0.0 0.2 0.05 -0.05 0.41 0.0 0.1 0.0 0 0.0 0 0 0.0 0.3 0 "
+           "8.72 0.7 0 /\n")
+    r = dyr_run_against_andes(andes_cases, tmp_path, "ieee14", "ieee14.dyr",
+                              {"GENROU", "TGOV1", "EXST1", "ST2CUT@2"}, 4, 0.01,
+                              extra_records=rec.format(2) + rec.format(3))
+    t_rate, t_pos = ieeeg1_limit_times(r["scenario"])
+    print(f"ieee14 IEEEG1 at its rate limit from {t_rate:.2f} s, at P_MAX from {t_pos:.2f} s")
+    assert t_rate < 1.0 and t_pos < 4.0
+    assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01
+
+
+# A stabilizer on each of Kundur's EXDC2 units, data from ANDES's files: IEEEST of
+# electrical power (IEEE 14's, bus 3) with a second-order filter A1 = 0.1, A2 = 0.01 in place
+# of its zeros (docs/cases.md: with A1 = A2 = 0 ANDES's Newton fails at the fault), ST2CUT
+# of electrical power (WECC's bus 29), ST2CUT of speed (WECC's bus 10), IEEEST of speed
+# (IEEE 14's filters, KS = 20)
+KUNDUR_STABILIZERS = (
+    "1 'IEEEST' 1 3 0 0.1 0.01 0 0 0 0 0 0 0 0.75 1.0 4.2 -2.0 0.1 -0.1 0 0 /\n"
+    "2 'ST2CUT' 1 3 0 0 0 -3.5 0 0 0 1.0 1.0 0 3.0 0.08 0.027 0.08 0.027 0.1 -0.1 0 0 /\n"
+    "3 'ST2CUT' 1 1 0 0 0 10.0 0 0 0 3.0 3.0 0.15 0.05 0.15 0.05 0.15 0.05 0.05 -0.05 0 0 /\n"
+    "4 'IEEEST' 1 1 0 0 0 0 0 0 0 0 0 0 0.75 1.0 4.2 20.0 0.1 -0.1 0 0 /\n")
+
+
+def test_kundur_stabilizers_on_exdc2_units_equal_andes(andes_cases, tmp_path):
+    """Kundur's whole dyr (GENROU, EXDC2, TGOV1) with IEEEST and ST2CUT stabilizers of
+    speed and of electrical power on its EXDC2 units (KUNDUR_STABILIZERS), a fault that
+    keeps the EXDC2 regulators off their limits: within 1e-5 pu and 0.01 deg of ANDES, every
+    stabilizer's output well off 0."""
+    models = {"GENROU", "EXDC2", "TGOV1"}
+    r = dyr_run_against_andes(andes_cases, tmp_path, "kundur", "kundur_full.dyr", models, 8,
+                              0.3, extra_records=KUNDUR_STABILIZERS)
+    assert first_regulator_limit(r["scenario"]) == np.inf
+    peak = stabilizer_peaks(r["scenario"])
+    print(f"kundur IEEEST@1,4 + ST2CUT@2,3: max |V_SS| {np.round(peak, 4)} pu")
+    assert np.all(peak > 1e-3)  # every stabilizer acts
+    assert r["omega_max"] > 5e-4 and r["swing_deg"] > 3
+    assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01
+
+
+def test_wecc_ieeeg1_and_st2cut_on_exst1_units_equal_andes(andes_cases, tmp_path):
+    """WECC's 29 GENROU with their IEEEG1 governors (MBASE up to 4300 MVA: K, PMAX, PMIN from
+    the machine base), its 17 EXST1 exciters and the ST2CUT stabilizers on 16 of them (speed
+    and electrical power inputs): within 1e-5 pu and 0.01 deg of ANDES. Left out: the ESDC2A
+    and ESST3A units' exciters and stabilizers, and the IEEEST of the EXST1 unit at bus 115
+    (electrical power through A1 = A2 = 0: ANDES's Newton fails at the fault with it,
+    docs/cases.md)."""
+    records = read_dyr(andes_cases / "wecc" / "wecc_full.dyr")
+    on_exst1 = {r.bus for r in records if r.model.upper() == "EXST1"}
+    models = {"GENROU", "IEEEG1", "EXST1"} | {f"ST2CUT@{b}" for b in on_exst1}
+    r = dyr_run_against_andes(andes_cases, tmp_path, "wecc", "wecc_full.dyr", models, 10, 0.01)
+    peak = stabilizer_peaks(r["scenario"])
+    print(f"wecc ST2CUT on EXST1 units: {np.sum(peak > 1e-3)} with max |V_SS| > 1e-3 pu, "
+          f"the largest {peak.max():.3f} pu")
+    assert np.sum(peak > 1e-3) >= 10
+    assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10
+    assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01
 
 
 def npcc_with_one_q_split(andes_cases, tmp_path) -> Path:
