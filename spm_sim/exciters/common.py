@@ -186,7 +186,15 @@ def _nonwindup_active(xs: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndar
 
 # ----------------------------------------------------------------------------- base
 class ExciterBankBase:
-    """Shared plumbing: layout, transducer, lead-lag, Jacobian assembly, clamp."""
+    """Shared plumbing: layout, transducer, lead-lag, Jacobian assembly, clamp.
+
+    Stabilizer hook: the input u of ``derivatives`` and ``jacobian`` is everything summed at
+    the unit's summing junction, the controller's u plus its stabilizer's V_SS
+    (spm_sim.stabilizers; ANDES sums a PSS's vsout into the exciter's vi the same way). The
+    plant (spm_sim.spm_model ``exciter_inputs``) forms the sum and chains the bank's df/du
+    (the third matrix of ``jacobian``) with dV_SS/d[x; y]; a bank needs no code of its own
+    to take a stabilizer, only u at its summing junction and an exact df/du.
+    """
 
     KIND = ""
     STATE_ORDER: tuple[str, ...] = ()
