@@ -26,8 +26,8 @@ with A2 = 0 a first-order lag A1, with A1 = A2 = 0 the signal itself). The outpu
 ANDES's Limiter (IEEEST) or GainLimiter (ST2CUT): algebraic, slope 0 at and beyond a limit.
 
 So each unit is a linear state space x' = A x + B s, v = C x + D s in its inputs
-s = (ω, τ_e) (ω in rad/s below synchronous speed's deviation, τ_e on the system base, as
-the plant has them), then V_SS = clip(v, LSMIN, LSMAX); the bank stacks the units' (A, B, C,
+s = (ω, τ_e) (ω the speed's deviation from synchronous in rad/s, τ_e on the system base,
+as the plant has them), then V_SS = clip(v, LSMIN, LSMAX); the bank stacks the units' (A, B, C,
 D) block-diagonally (unit-major states). Its initial state is the steady state at the
 initial inputs (V_SS = 0 through the washout), which is ANDES's initialization.
 
