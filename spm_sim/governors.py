@@ -202,7 +202,7 @@ class Ieeeg1Bank:
         self._lead = np.where(has_ll, p.T2 / np.where(has_ll, p.T1, 1.0), 1.0)
         pos = len(self._ll_units)
         self._i_ll = np.arange(pos)
-        self._i_p = pos + np.arange(n)
+        self.i_valve = pos + np.arange(n)  # the valve positions P, one per unit
         pos += n
         self._stages: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         for name in IEEEG1_LAGS:  # (units with the state, their indices, T)
@@ -213,14 +213,14 @@ class Ieeeg1Bank:
         self.n_states = pos
         self._unit_of = np.empty(pos, dtype=int)
         self._unit_of[self._i_ll] = self._ll_units
-        self._unit_of[self._i_p] = np.arange(n)
+        self._unit_of[self.i_valve] = np.arange(n)
         for units, idx, _ in self._stages:
             self._unit_of[idx] = units
         # per stage, the state index that gives each unit's stage output (a zero T_k passes
         # its input on) and the input's index of each stage state
         self._out_idx: list[np.ndarray] = []
         self._in_idx: list[np.ndarray] = []
-        cur = self._i_p.copy()
+        cur = self.i_valve.copy()
         for units, idx, _ in self._stages:
             self._in_idx.append(cur[units].copy())
             cur[units] = idx
@@ -255,7 +255,7 @@ class Ieeeg1Bank:
         self.tm0 = tm0.copy()
         x0 = np.empty(self.n_states)
         x0[self._i_ll] = 0.0
-        x0[self._i_p] = tm0
+        x0[self.i_valve] = tm0
         for units, idx, _ in self._stages:
             x0[idx] = tm0[units]
         return x0
@@ -266,9 +266,9 @@ class Ieeeg1Bank:
         xl[self._ll_units] = xs[self._i_ll]
         return self.p.K * (self._lead * (wd - xl) + xl)
 
-    def _valve_speed(self, xs: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def valve_speed(self, xs: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """v_sl and its slope (1 inside the rate limits, 0 at or beyond them)."""
-        vs = (self._lead_lag(xs, omega) + self.tm0 - xs[self._i_p]) / self.p.T3
+        vs = (self._lead_lag(xs, omega) + self.tm0 - xs[self.i_valve]) / self.p.T3
         inside = (vs > self.p.UC) & (vs < self.p.UO)
         return np.clip(vs, self.p.UC, self.p.UO), inside.astype(float)
 
@@ -280,19 +280,19 @@ class Ieeeg1Bank:
         u = self._ll_units
         wd = -omega[u] / OMEGA_S
         f[self._i_ll] = (wd - xs[self._i_ll]) / self.p.T1[u]
-        f[self._i_p] = self._valve_speed(xs, omega)[0]
+        f[self.i_valve] = self.valve_speed(xs, omega)[0]
         for (_, idx, t), src in zip(self._stages, self._in_idx, strict=True):
             f[idx] = (xs[src] - xs[idx]) / t
         return f
 
     def jacobian_triplets(self, xs: np.ndarray, omega: np.ndarray) -> GovernorJacobian:
         p, n = self.p, self.n_units
-        _, s = self._valve_speed(xs, omega)
+        _, s = self.valve_speed(xs, omega)
         g = s / p.T3  # d f_P / d(y_L + τ_m0 - P)
         u = self._ll_units
-        rows, cols, vals = [self._i_ll, self._i_p], [self._i_ll, self._i_p], \
+        rows, cols, vals = [self._i_ll, self.i_valve], [self._i_ll, self.i_valve], \
             [-1.0 / p.T1[u], -g]
-        rows.append(self._i_p[u])  # f_P through y_L's x_L
+        rows.append(self.i_valve[u])  # f_P through y_L's x_L
         cols.append(self._i_ll)
         vals.append(g[u] * p.K[u] * (1.0 - self._lead[u]))
         for (_, idx, t), src in zip(self._stages, self._in_idx, strict=True):
@@ -300,7 +300,7 @@ class Ieeeg1Bank:
             cols += [src, idx]
             vals += [1.0 / t, -1.0 / t]
         units = np.arange(n)
-        fw = (np.concatenate([self._i_ll, self._i_p]), np.concatenate([u, units]),
+        fw = (np.concatenate([self._i_ll, self.i_valve]), np.concatenate([u, units]),
               np.concatenate([-1.0 / (OMEGA_S * p.T1[u]),
                               -g * p.K * self._lead / OMEGA_S]))
         tx = (np.concatenate([units] * 4), np.concatenate(self._out_idx),
@@ -312,7 +312,7 @@ class Ieeeg1Bank:
     def box_limits(self) -> tuple[np.ndarray, np.ndarray]:
         lo = np.full(self.n_states, -np.inf)
         hi = np.full(self.n_states, np.inf)
-        lo[self._i_p], hi[self._i_p] = self.p.PMIN, self.p.PMAX
+        lo[self.i_valve], hi[self.i_valve] = self.p.PMIN, self.p.PMAX
         return lo, hi
 
     def unit_states(self, k: int) -> np.ndarray:

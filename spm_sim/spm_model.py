@@ -456,7 +456,7 @@ class SPMModel:
             b, u_, off = stab.bank, stab.units, stab.offset
             r, c, v = _triplets(b.A)
             add(r + off, c + off, v)
-            s_units = u_[b._unit_of]  # the machine of each stabilizer state
+            s_units = u_[b.unit_of]  # the machine of each stabilizer state
             i_s = off + np.arange(b.n_states)
             add(i_s, m + s_units, b.b_omega)
             for i_in, col in enumerate(te_cols):
@@ -464,7 +464,7 @@ class SPMModel:
             # V_SS = slope (C x + d_ω ω + d_τ τ_e)
             rows += [s_units, u_]
             cols += [i_s, m + u_]
-            vals += [slope[b._unit_of] * b.c, slope * b.d[:, 0]]
+            vals += [slope[b.unit_of] * b.c, slope * b.d[:, 0]]
             for i_in, col in enumerate(te_cols):
                 rows.append(u_)
                 cols.append(col[u_])

@@ -176,8 +176,7 @@ class StabilizerBankBase:
         self.A = sp.block_diag([s.a for s in systems], format="csr") if self.n_states else \
             sp.csr_matrix((0, 0))
         self.A.resize((self.n_states, self.n_states))
-        unit_of = np.repeat(np.arange(n), sizes)
-        self._unit_of = unit_of
+        self.unit_of = np.repeat(np.arange(n), sizes)  # per state, its unit (bank order)
         b = np.vstack([s.b for s in systems]) if self.n_states else np.zeros((0, 2))
         self.b_omega = b[:, 0]  # per state: its unit's ω enters with this weight
         self.b_te = b[:, 1]
@@ -204,7 +203,7 @@ class StabilizerBankBase:
     def _pre(self, xs: np.ndarray, omega: np.ndarray, te: np.ndarray) -> np.ndarray:
         v = self.d[:, 0] * omega + self.d[:, 1] * te
         if self.n_states:
-            v = v + np.bincount(self._unit_of, weights=self.c * xs, minlength=self.n_units)
+            v = v + np.bincount(self.unit_of, weights=self.c * xs, minlength=self.n_units)
         return v
 
     def output(self, xs: np.ndarray, omega: np.ndarray, te: np.ndarray
@@ -216,14 +215,14 @@ class StabilizerBankBase:
         return np.clip(v, self.lo, self.hi), inside.astype(float)
 
     def derivatives(self, xs: np.ndarray, omega: np.ndarray, te: np.ndarray) -> np.ndarray:
-        u = self._unit_of
+        u = self.unit_of
         return self.A @ xs + self.b_omega * omega[u] + self.b_te * te[u]
 
     def initialize(self, omega0: np.ndarray, te0: np.ndarray) -> np.ndarray:
         """The steady state at the initial inputs; its V_SS is 0 (the washout)."""
         if not self.n_states:
             return np.zeros(0)
-        u = self._unit_of
+        u = self.unit_of
         rhs = -(self.b_omega * np.asarray(omega0)[u] + self.b_te * np.asarray(te0)[u])
         x0 = spla.spsolve(sp.csc_matrix(self.A), rhs) if self.n_states > 1 else \
             rhs / self.A.toarray()[0, 0]

@@ -359,9 +359,9 @@ def ieeeg1_limit_times(sc) -> tuple[float, float]:
     while not sim.done:
         sim.advance(np.zeros(sim.m))
         xs = sim.x[gov.offset: gov.offset + bank.n_states]
-        if not bank._valve_speed(xs, sim.x[sim.m + gov.units])[1].all():
+        if not bank.valve_speed(xs, sim.x[sim.m + gov.units])[1].all():
             t_rate = min(t_rate, sim.t)
-        pos = xs[bank._i_p]
+        pos = xs[bank.i_valve]
         if np.any((pos >= bank.p.PMAX - 1e-12) | (pos <= bank.p.PMIN + 1e-12)):
             t_pos = min(t_pos, sim.t)
     return t_rate, t_pos

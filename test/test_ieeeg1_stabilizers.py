@@ -63,23 +63,23 @@ def test_ieeeg1_steady_with_an_exact_jacobian(tmp_path):
     assert np.allclose(model.mechanical(sim.x), sim.init.pm, rtol=0, atol=1e-14)
     x, y = perturbed(sim, 11)
     omega = x[sim.m:2 * sim.m]
-    _, inside = gov.bank._valve_speed(x[gov.offset: gov.offset + gov.bank.n_states], omega)
+    _, inside = gov.bank.valve_speed(x[gov.offset: gov.offset + gov.bank.n_states], omega)
     assert inside.all()  # the valve speed inside its rate limits: its slope is in the check
     assert_jacobian_is_exact(model, x, y)
     # beyond the rate limit the valve moves at U_O (slope 0 there)
-    x[gov.offset + gov.bank._i_p] -= 1.0
+    x[gov.offset + gov.bank.i_valve] -= 1.0
     f = gov.bank.derivatives(x[gov.offset: gov.offset + gov.bank.n_states], omega)
-    assert np.allclose(f[gov.bank._i_p], gov.bank.p.UO)
+    assert np.allclose(f[gov.bank.i_valve], gov.bank.p.UO)
     assert_jacobian_is_exact(model, x, y)
 
 
 def test_ieeeg1_moves_its_valve_through_a_fault(tmp_path):
     sim = sim_of(tmp_path, f"1 {GENROU}3 {GENROU}1 {IEEEG1_FULL}")
     (gov,) = sim.model.governors
-    p0 = sim.x[gov.offset + gov.bank._i_p].copy()
+    p0 = sim.x[gov.offset + gov.bank.i_valve].copy()
     for _ in range(60):
         sim.advance(np.zeros(sim.m))
-    assert abs(sim.x[gov.offset + gov.bank._i_p][0] - p0[0]) > 1e-4
+    assert abs(sim.x[gov.offset + gov.bank.i_valve][0] - p0[0]) > 1e-4
 
 
 @pytest.mark.parametrize("exciters", [("IEEEX1", "EXST1"), ("EXDC2", "IEEEX1")])
