@@ -16,11 +16,11 @@ V_SS's dependence on the stabilizer's states, ω and τ_e into the Jacobian. A b
 nothing else to take a stabilizer.
 
 A tripped unit (trip(j), the gen_trip event: its breaker open) has zero stator current, so it
-drops out of C I_gen, and all its states (δ, ω, E'_d, E'_q and its exciter's) are frozen:
-their rows read dx/dt = 0 (Jacobian rows zero, so the trapezoid's iteration matrix has an
-identity row there). Its outputs: P_e = Q_e = 0, I_fd = E'_q (no stator current), E_fd held
-at its value at the trip; V_t and θ_t are those of the bus it was connected to (the network
-side of its open breaker).
+drops out of C I_gen, and all its states (δ, ω, E'_d, E'_q, its exciter's, governor's and
+stabilizer's) are frozen: their rows read dx/dt = 0 (Jacobian rows zero, so the trapezoid's
+iteration matrix has an identity row there). Its outputs: P_e = Q_e = 0, I_fd = E'_q (no
+stator current), E_fd held at its value at the trip; V_t and θ_t are those of the bus it was
+connected to (the network side of its open breaker).
 """
 
 from __future__ import annotations
