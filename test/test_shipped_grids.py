@@ -21,7 +21,8 @@ from spm_sim.scenario import load_scenario
 from spm_sim.units import OMEGA_S
 
 PARAMS = config_dir() / "controllers.yaml"
-GRID_SCENARIOS = {"kundur": 4, "npcc": 48}  # shipped scenario -> its machines
+# shipped scenario -> its machines
+GRID_SCENARIOS = {"ieee14": 5, "kundur": 4, "npcc": 48, "wecc": 29}
 
 
 def test_the_grid_files_are_the_pinned_ones():
