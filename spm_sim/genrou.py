@@ -229,8 +229,10 @@ class GenrouBank:
         g_ii = s * g_iq - c * g_id
         g_ir[D_DELTA] += i_d * c - i_q * s
         g_ii[D_DELTA] += i_q * c + i_d * s
+        # P_e, Q_e: the measurements' rows of the small-signal C (spm_sim.small_signal)
+        g_qe = vq * g_id + i_d * g_vq - vd * g_iq - i_q * g_vd
         pt.grad = {"i_d": g_id, "i_q": g_iq, "te": g_te, "ir": g_ir, "ii": g_ii,
-                   "ifd": g_ifd, "xaq": g_xaq}
+                   "ifd": g_ifd, "xaq": g_xaq, "pe": g_pe, "qe": g_qe}
         return pt
 
     def derivatives(self, pt: GenrouPoint, omega, ed, eq, kd, kq, efd, pm

@@ -41,6 +41,9 @@ class Tgov1Bank:
     """TGOV1 units (module docstring)."""
 
     KIND = "TGOV1"
+    # state-major layout (module docstring): state k of unit i is x[k n_units + i]; the
+    # small-signal analysis names the states from this (spm_sim.small_signal.bank_states)
+    STATE_ORDER = ("P_v", "x_LL")
 
     def __init__(self, p: Tgov1Params):
         for name in ("R", "T1", "T3"):

@@ -11,11 +11,16 @@ g does not depend on u, so B needs no network term. The machines' local measurem
 Δmeas = C Δx + D Δu (D: E_fd = E_fd0 + u feeds u straight through to the E_fd measurement).
 
 States kept: δ, ω of every machine; E'_d, E'_q for the two-axis model (the classical model
-holds E' constant: those rows of f are zero and are dropped); the exciter banks' states when
-the exciters are in the loop (exciter_input avr_summing). Exciter non-windup limits: the
-linearization is about a point where no limited state sits at its limit (checked,
-``limit_margin``); at a limit the model is not differentiable and the result would not
-describe small motions.
+holds E' constant: those rows of f are zero and are dropped); GENROU's six (δ, ω, E'_d, E'_q,
+ψ_kd, ψ_kq; spm_sim.genrou), a GENCLS unit's δ, ω only (its E' and damper fluxes stand still,
+dropped as the classical model's); the states of every bank group of the plant (exciters
+when they are in the loop, governors, and any other bank family: ``bank_groups``), named
+and assigned to machines through the bank's own state bookkeeping (``bank_states``: its
+n_states, state names, units), so a new bank that follows that protocol needs no change
+here. Non-windup limits of the exciters and governors (TGOV1's valve): the linearization is
+about a point where no limited state sits at its limit (checked through each bank's own
+``box_limits``, ``limit_margin``); at a limit the model is not differentiable and the
+result would not describe small motions.
 
 Modal analysis (Kundur Sec. 12.2): eigenvalues λ_i, right eigenvectors v_i (columns), left
 eigenvectors w_i (w_i^T v_i = 1); frequency f = Im λ / 2π, damping ratio ζ = -Re λ / |λ|;
@@ -53,8 +58,10 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from spm_sim.banks import bank_groups, bank_states, box_limits
 from spm_sim.interface import MachineId
 from spm_sim.measurement import LocalMeasurement
+from spm_sim.units import OMEGA_S
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +90,9 @@ class StateInfo:
 
     names: list[str]
     machine: np.ndarray
-    kind: list[str]  # delta | omega | ed_p | eq_p | exciter | controller
+    # delta | omega | ed_p | eq_p | psi_kd | psi_kq | exciter | governor | controller, or
+    # another bank family's name (bank_groups), other (a state of no known bank)
+    kind: list[str]
 
     def __len__(self) -> int:
         return len(self.names)
@@ -95,7 +104,7 @@ class StateInfo:
 
 @dataclass
 class LimitCheck:
-    """Exciter non-windup limits at the linearization point."""
+    """Non-windup limits of the bank states (exciters, governors) at the linearization point."""
 
     n_limited: int  # states with a finite limit
     n_at_limit: int
@@ -132,28 +141,55 @@ class PlantLinearization:
         return ShiftInvertSystem(self.jacobian, self.nx_full, self.keep)
 
 
+def _machine_blocks(model, classical: bool) -> list[tuple[str, int, np.ndarray]]:
+    """(state kind, block k of x[k m: (k + 1) m], machines whose state is kept)."""
+    m = model.m
+    every = np.arange(m)
+    if classical:
+        return [("delta", 0, every), ("omega", 1, every)]
+    blocks = [("delta", 0, every), ("omega", 1, every), ("ed_p", 2, every), ("eq_p", 3, every)]
+    if not model.genrou:
+        return blocks
+    # a GENCLS unit of a GENROU bank (spm_sim.genrou): its E'_d, E'_q and damper fluxes
+    # stand still (E' constant; the damper rows are zero): dropped, as the classical model's
+    cls = model.mach.p.classical
+    moving = every if cls is None else np.flatnonzero(~np.asarray(cls, dtype=bool))
+    return ([("delta", 0, every), ("omega", 1, every)]
+            + [(label, k, moving) for label, k in (("ed_p", 2), ("eq_p", 3), ("psi_kd", 4),
+                                                    ("psi_kq", 5))])
+
+
 def _state_info(model, classical: bool) -> tuple[np.ndarray, StateInfo]:
     m = model.m
     names: list[str] = []
     machine: list[int] = []
     kind: list[str] = []
     keep: list[int] = []
-    blocks = (("delta", 0), ("omega", 1)) if classical else (
-        ("delta", 0), ("omega", 1), ("ed_p", 2), ("eq_p", 3))
-    for label, k in blocks:
-        for j in range(m):
-            keep.append(k * m + j)
-            names.append(f"{label}[{int(MachineId.from_position(j))}]")
-            machine.append(j)
-            kind.append(label)
-    for grp in model.groups:
+
+    def add(index: int, name: str, unit: int, label: str) -> None:
+        keep.append(index)
+        names.append(name)
+        machine.append(unit)
+        kind.append(label)
+
+    for label, k, units in _machine_blocks(model, classical):
+        for j in units:
+            add(k * m + int(j), f"{label}[{int(MachineId.from_position(int(j)))}]", int(j),
+                label)
+    for family, grp in bank_groups(model):
         bank = grp.bank
-        for i, unit in enumerate(grp.units):
-            for s, name in enumerate(bank.state_names[i]):
-                keep.append(grp.offset + int(bank.state_offsets[i]) + s)
-                names.append(f"{bank.KIND}.{name}[{int(MachineId.from_position(int(unit)))}]")
-                machine.append(int(unit))
-                kind.append("exciter")
+        kind_name = getattr(bank, "KIND", type(bank).__name__)
+        for s, (i, name) in enumerate(bank_states(bank)):
+            unit = int(grp.units[i]) if i >= 0 else -1
+            where = f"[{int(MachineId.from_position(unit))}]" if unit >= 0 else ""
+            add(grp.offset + s, f"{kind_name}.{name}{where}", unit, family)
+    named = set(keep)
+    machine_rows = (4 + (model.mach.n_extra_per_machine if model.genrou else 0)) * m
+    stray = [k for k in range(machine_rows, model.nx) if k not in named]
+    if stray:  # states of no known bank: linearized all the same, without a name
+        log.warning("%d states belong to no bank group; named x[k]", len(stray))
+        for k in stray:
+            add(k, f"x[{k}]", -1, "other")
     order = np.argsort(keep, kind="stable")
     keep_arr = np.asarray(keep)[order]
     return keep_arr, StateInfo([names[i] for i in order], np.asarray(machine)[order],
@@ -175,13 +211,38 @@ def _input_matrix(model, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     if model.groups:
         vr, vi = model.terminal(y)
         vt = np.hypot(vr, vi)
-        ifd = mach.field_current(model.stator(x, y), x[3 * m:4 * m])
+        ifd = model.field_current_at(x, y)
         for grp in model.groups:
             xs = x[grp.offset: grp.offset + grp.bank.n_states]
             dfdu = grp.bank.jacobian(xs, vt[grp.units], model.u[grp.units],
                                      ifd[grp.units])[2].toarray()
             fu[grp.offset: grp.offset + grp.bank.n_states][:, grp.units] = dfdu
     return fu
+
+
+def _power_partials(model, x: np.ndarray, y: np.ndarray
+                    ) -> dict[str, list[tuple[str, np.ndarray, np.ndarray]]]:
+    """P_e and Q_e partials per machine: "pe"/"qe" -> [(space "x"|"y", column, value)]."""
+    m, nb, mach = model.m, model.n_bus, model.mach
+    j = np.arange(m)
+    c_vr, c_vi = model.bus, nb + model.bus
+    out: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {}
+    if model.genrou:  # GENROU's gradient rows D_DELTA ... D_VI (spm_sim.genrou)
+        vr, vi = model.terminal(y)
+        delta, _, ed, eq = model.split(x)
+        g = mach.point(delta, ed, eq, x[4 * m:5 * m], x[5 * m:6 * m], vr, vi, grad=True).grad
+        cols = [("x", j), ("x", 2 * m + j), ("x", 3 * m + j), ("x", 4 * m + j),
+                ("x", 5 * m + j), ("y", c_vr), ("y", c_vi)]
+        for key in ("pe", "qe"):
+            out[key] = [(space, col, g[key][i]) for i, (space, col) in enumerate(cols)]
+        return out
+    p = mach.partials(model.stator(x, y))
+    for key in ("pe", "qe"):
+        terms = [("x", j, p[f"{key}_delta"])]
+        if not mach.classical:
+            terms += [("x", 2 * m + j, p[f"{key}_ed"]), ("x", 3 * m + j, p[f"{key}_eq"])]
+        out[key] = [*terms, ("y", c_vr, p[f"{key}_vr"]), ("y", c_vi, p[f"{key}_vi"])]
+    return out
 
 
 def _measurement_matrices(model, x: np.ndarray, y: np.ndarray
@@ -193,8 +254,6 @@ def _measurement_matrices(model, x: np.ndarray, y: np.ndarray
     hx = np.zeros((N_MEAS * m, model.nx))
     hy = np.zeros((N_MEAS * m, model.ny))
     dm = np.zeros((N_MEAS * m, m))
-    st = model.stator(x, y)
-    p = mach.partials(st)
     vr, vi = model.terminal(y)
     vt2 = vr * vr + vi * vi
     vt = np.sqrt(vt2)
@@ -207,15 +266,10 @@ def _measurement_matrices(model, x: np.ndarray, y: np.ndarray
     hy[row + q["delta_rel"], c_vr] = vi / vt2
     hy[row + q["delta_rel"], c_vi] = -vr / vt2
     hx[row + q["omega"], m + j] = 1.0
-    for name in ("p_e", "q_e"):
-        key = name[0] + "e"
-        r = row + q[name]
-        hx[r, j] = p[f"{key}_delta"]
-        if not mach.classical:
-            hx[r, 2 * m + j] = p[f"{key}_ed"]
-            hx[r, 3 * m + j] = p[f"{key}_eq"]
-        hy[r, c_vr] = p[f"{key}_vr"]
-        hy[r, c_vi] = p[f"{key}_vi"]
+    for key, terms in _power_partials(model, x, y).items():
+        r = row + q[f"{key[0]}_e"]
+        for space, col, val in terms:
+            (hx if space == "x" else hy)[r, col] = val
     if not mach.classical:
         hx[row + q["e_q_prime"], 3 * m + j] = 1.0
     r_efd = row + q["e_fd"]
@@ -224,33 +278,43 @@ def _measurement_matrices(model, x: np.ndarray, y: np.ndarray
         dm[r_efd[direct], j[direct]] = 1.0  # E_fd = E_fd0 + u
         for grp in model.groups:
             rr, cc = grp.bank.defd_dx.nonzero()
-            hx[r_efd[grp.units[rr]], grp.offset + cc] = 1.0
+            units = grp.units[rr]
+            if grp.bank.speed_output:  # E_fd = (1 + ω/ω_s) E_FD(bank) (SPMModel.efd)
+                xs = x[grp.offset: grp.offset + grp.bank.n_states]
+                hx[r_efd[units], m + units] = grp.bank.efd(xs)[rr] / OMEGA_S
+                hx[r_efd[units], grp.offset + cc] = 1.0 + x[m + units] / OMEGA_S
+            else:
+                hx[r_efd[units], grp.offset + cc] = 1.0
     # the network sits at the same (V_r, V_i) in every column: no other dependence
     return hx, hy, dm
 
 
 def limit_margin(model, x: np.ndarray, y: np.ndarray, states: StateInfo | None = None,
                  keep: np.ndarray | None = None) -> LimitCheck:
-    """Distance of every exciter state with a non-windup limit to that limit, probed through
-    the banks' own ``clamp`` (the one place for their limit logic)."""
-    if not model.groups:
+    """Distance of every bank state with a non-windup limit (exciters, governors, any bank
+    group with ``box_limits``) to that limit; V_T-scaled and K_C I_FD-dependent limits at
+    the point's V_T and I_FD."""
+    groups = bank_groups(model)
+    if not groups:
         return LimitCheck(0, 0, math.inf, "")
-    ifd = model.mach.field_current(model.stator(x, y), x[3 * model.m:4 * model.m])
-    big = 1e30
+    inputs = {"vt": np.hypot(*model.terminal(y))}
+    if model.groups:  # the field current: only the exciters' limits read it
+        inputs["ifd"] = model.field_current_at(x, y)
     margins, labels = [], []
     where = {int(k): i for i, k in enumerate(keep)} if keep is not None else {}
-    for grp in model.groups:
-        n = grp.bank.n_states
-        xs = x[grp.offset: grp.offset + n]
-        up = grp.bank.clamp(np.full(n, big), ifd[grp.units])
-        down = grp.bank.clamp(np.full(n, -big), ifd[grp.units])
-        for s in range(n):
-            for bound, dist in ((up[s], up[s] - xs[s]), (down[s], xs[s] - down[s])):
-                if abs(bound) < big:
-                    margins.append(dist)
-                    i = where.get(grp.offset + s)
+    for _, grp in groups:
+        lim = box_limits(grp, inputs)
+        if lim is None:
+            continue
+        lo, hi = lim
+        xs = x[grp.offset: grp.offset + grp.bank.n_states]
+        for s in np.flatnonzero(np.isfinite(lo) | np.isfinite(hi)):
+            for bound, dist in ((hi[s], hi[s] - xs[s]), (lo[s], xs[s] - lo[s])):
+                if np.isfinite(bound):
+                    margins.append(float(dist))
+                    i = where.get(grp.offset + int(s))
                     labels.append(states.names[i] if states is not None and i is not None
-                                  else f"x[{grp.offset + s}]")
+                                  else f"x[{grp.offset + int(s)}]")
     if not margins:
         return LimitCheck(0, 0, math.inf, "")
     arr = np.asarray(margins)
@@ -264,16 +328,13 @@ def linearize(sim, x: np.ndarray | None = None, y: np.ndarray | None = None,
     """The plant's linear model at the simulator's current point (or at x, y).
 
     ``sim``: a spm_sim.simulator.Simulator (its model, network and held u are used).
-    At t = 0 the point is the power-flow equilibrium. Raises ValueError when an exciter state
-    sits at a limit and ``require_inactive_limits``. ``dense``: form A, C, D (None: when the
-    model has at most DENSE_MAX_STATES states); without them only the sparse Jacobian (for
-    shift-invert) and B are kept.
+    At t = 0 the point is the power-flow equilibrium. Raises ValueError when an exciter or
+    governor state sits at a limit and ``require_inactive_limits``. ``dense``: form A, C, D
+    (None: when the model has at most DENSE_MAX_STATES states); without them only the sparse
+    Jacobian (for shift-invert) and B are kept.
     """
     t0 = time.perf_counter()
     model = sim.model
-    if model.genrou or model.governors:
-        raise ValueError("small-signal analysis of GENROU machines and governors is not "
-                         "built yet (the two-axis and classical models only)")
     x = np.array(sim.x if x is None else x, dtype=float)
     y = np.array(sim.y if y is None else y, dtype=float)
     nx = model.nx
@@ -282,8 +343,9 @@ def linearize(sim, x: np.ndarray | None = None, y: np.ndarray | None = None,
         dense = len(keep) <= DENSE_MAX_STATES
     limits = limit_margin(model, x, y, states, keep)
     if require_inactive_limits and limits.n_at_limit:
-        raise ValueError(f"{limits.n_at_limit} exciter state(s) at a non-windup limit (e.g. "
-                         f"{limits.worst_state}): the model is not differentiable there")
+        raise ValueError(f"{limits.n_at_limit} exciter or governor state(s) at a non-windup "
+                         f"limit (e.g. {limits.worst_state}): the model is not differentiable "
+                         "there")
     f, _ = model.residual(x, y)
     jac = model.jacobian(x, y).tocsc()
     b = _input_matrix(model, x, y)[keep]
