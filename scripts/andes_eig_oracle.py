@@ -10,7 +10,8 @@ Two roles, like ``scripts/andes_env.py``:
   matrix A_s = T^-1 (f_x - f_y g_y^-1 g_x) with states of zero time constant folded into the
   algebraic part, dense ``numpy.linalg.eig``, participation factors |W|∘|V| normalized per
   mode; https://docs.andes.app/en/latest/ , "Eigenvalue analysis").
-- from the product's venv: ``eig_spec(sim, case)`` writes the input from a product Simulator;
+- from the product's venv: ``eig_spec(sim, case)`` writes the input from a product Simulator,
+  ``files_eig_spec(raw, dyr, case)`` one for a raw and dyr file that ANDES reads itself;
   ``run_eig_oracle(spec, workdir) -> dict`` runs the above in a subprocess of the ANDES venv
   (``andes_env.ensure_andes_env``) and reads its npz.
 
@@ -18,7 +19,8 @@ Output npz: mu (complex eigenvalues, ANDES order), pfactors (modes x states, as 
 returns them: its calc_pfactor divides each state's column by one mode's sum after
 transposing, ``pfactor[:, item] /= W_abs[item]``, so a mode's factors do not sum to 1),
 right, left (ANDES's right eigenvectors N, columns, and left ones W = inv(N)^T, columns),
-x_name (ANDES state names), As (the dense state matrix), init_residual (max |f| of the initialized
+x_name (ANDES state names), x_machine (each state's machine as "bus/PSS-E id", "" for none:
+files specs), As (the dense state matrix), init_residual (max |f| of the initialized
 differential equations, 0 at an equilibrium), timing_eig (s, ANDES's own calc_As + eig +
 participation), andes_version.
 """
@@ -66,11 +68,34 @@ def run_eig(spec: dict) -> dict[str, Any]:
         "right": np.asarray(ss.EIG.N, dtype=complex),
         "left": np.asarray(ss.EIG.W, dtype=complex),
         "x_name": np.array([str(n) for n in ss.EIG.x_name]),
+        "x_machine": _state_machines(ss),
         "As": np.asarray(ss.EIG.As, dtype=float),
         "init_residual": float(np.max(np.abs(np.asarray(ss.dae.f, dtype=float)))),
         "timing_eig": float(getattr(ss.EIG, "exec_time", wall)),
         "andes_version": andes.__version__,
     }
+
+
+def _state_machines(ss: Any) -> np.ndarray:
+    """Per EIG state (EIG.x_name order), its machine as "bus/PSS-E id" ("" for none): a
+    machine's own states, and an exciter's or governor's through its ``syn`` parameter."""
+    machine: dict[Any, str] = {}  # synchronous machine idx -> "bus/id"
+    for name in ("GENROU", "GENCLS"):
+        mdl = getattr(ss, name, None)
+        if mdl is None or not mdl.n:
+            continue
+        for idx, bus, sub in zip(mdl.idx.v, mdl.bus.v, mdl.subidx.v, strict=True):
+            machine[idx] = f"{int(bus)}/{str(sub or '').strip()}"
+    owner: dict[int, str] = {}  # DAE x address -> "bus/id"
+    for mdl in ss.models.values():
+        if not mdl.n or not mdl.states:
+            continue
+        syn = mdl.syn.v if "syn" in mdl.params else mdl.idx.v
+        for var in mdl.states.values():
+            for addr, s in zip(var.a, syn, strict=True):
+                owner[int(addr)] = machine.get(s, "")
+    where = {str(n): i for i, n in enumerate(ss.dae.x_name)}
+    return np.array([owner.get(where[str(n)], "") for n in ss.EIG.x_name])
 
 
 def main() -> int:
@@ -118,6 +143,19 @@ def eig_spec(sim: Any, case: str) -> dict[str, Any]:
             exc["params"]["TR"] = float(sim.dyn.exciter_params[exc["machine"]].get("T_R", 0))
     else:
         raise ValueError(f"case {case!r} not one of {EIG_CASES}")
+    spec["pflow_tol"] = 1e-12
+    return spec
+
+
+def files_eig_spec(raw: Path, dyr: Path, case: Any, load_model: dict | None = None
+                   ) -> dict[str, Any]:
+    """The oracle's input for a PSS/E raw and dyr file that ANDES reads with its own parsers
+    and dyr mapping (andes_env.files_spec, andes_oracle.build_from_files: the same files as
+    the product's ``dynamics: dyr`` scenario), at the power-flow operating point."""
+    sys.path.insert(0, str(HERE))
+    import andes_env
+
+    spec = andes_env.files_spec(raw, dyr, case, [], 0.01, 1.0, load_model=load_model)
     spec["pflow_tol"] = 1e-12
     return spec
 
