@@ -322,6 +322,19 @@ def limit_margin(model, x: np.ndarray, y: np.ndarray, states: StateInfo | None =
     return LimitCheck(len(arr), int(np.sum(arr <= 1e-9)), float(arr[k]), labels[k])
 
 
+def _warn_dropped_inputs(fu: np.ndarray, keep: np.ndarray) -> None:
+    """A dropped state that u drives: a GENCLS unit's E'_q, which the simulator moves through
+    E_fd = E_fd0 + u (its placeholder T'_d0) while the linear model holds E' constant, as
+    the GENCLS model does. Said, not hidden: the closed loop then leaves that path out."""
+    dropped = np.ones(fu.shape[0], dtype=bool)
+    dropped[keep] = False
+    units = np.flatnonzero(np.any(fu[dropped] != 0.0, axis=0))
+    if len(units):
+        log.warning("u of machine(s) %s reaches a dropped state (a GENCLS unit's E'_q); the "
+                    "linear model holds it constant", [int(MachineId.from_position(int(j)))
+                                                       for j in units])
+
+
 def linearize(sim, x: np.ndarray | None = None, y: np.ndarray | None = None,
               require_inactive_limits: bool = True, dense: bool | None = None
               ) -> PlantLinearization:
@@ -348,7 +361,9 @@ def linearize(sim, x: np.ndarray | None = None, y: np.ndarray | None = None,
                          "there")
     f, _ = model.residual(x, y)
     jac = model.jacobian(x, y).tocsc()
-    b = _input_matrix(model, x, y)[keep]
+    fu = _input_matrix(model, x, y)
+    _warn_dropped_inputs(fu, keep)
+    b = fu[keep]
     a = c = d = None
     if dense:
         fx, fy = jac[:nx, :nx], jac[:nx, nx:]
