@@ -6,6 +6,12 @@ Oracle: ANDES reads the files with its own parsers and dyr mapping
 its power flow to 1e-12 and runs EIG at the initialized equilibrium; the product's scenario
 reads the same files with ``dynamics: dyr`` (as test_case_readers.dyr_run_against_andes does
 for the time domain). Cases (DYR_EIG_CASES):
+- IEEE 14's ``ieee14.dyr``, its GENROU (with saturation), TGOV1 and EXST1 records (its
+  ESST3A, IEEEST, ST2CUT and IEEEG1 are not simulated yet: those units at constant E_fd,
+  τ_m in both, as in test_case_readers). Machine 4's TGOV1 valve sits on V_MIN at the
+  operating point (τ_m0 = V_MIN = 0.3 pu): the product refuses to linearize there, naming
+  TGOV1.P_v[4]; ANDES's EIG linearizes as if the limit were not there, which is the
+  product's linearization with ``require_inactive_limits=False`` (compared here);
 - Kundur's ``kundur_full.dyr`` (4 GENROU, 4 EXDC2, 4 TGOV1; ANDES's Toggle record dropped:
   the file both read holds the model records only);
 - NPCC's ``npcc_full.dyr`` (27 GENROU, 21 GENCLS, 24 IEEEX1, 29 TGOV1) on its raw file with
@@ -21,6 +27,7 @@ Under CI (CI=true) an oracle that cannot run is a failure; elsewhere the tests s
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -42,10 +49,12 @@ N_MODES = 10
 
 eig_oracle = load_script("andes_eig_oracle")
 
-# (case, its dyr, the models kept, whether the raw file's two-unit buses are evened)
+# (case, its dyr, the models kept, whether the raw file's two-unit buses are evened, the
+# state at a non-windup limit at the operating point or None)
 DYR_EIG_CASES = {
-    "kundur": ("kundur_full.dyr", ("GENROU", "EXDC2", "TGOV1"), False),
-    "npcc": ("npcc_full.dyr", ("GENROU", "GENCLS", "IEEEX1", "TGOV1"), True),
+    "ieee14": ("ieee14.dyr", ("GENROU", "TGOV1", "EXST1"), False, "TGOV1.P_v[4]"),
+    "kundur": ("kundur_full.dyr", ("GENROU", "EXDC2", "TGOV1"), False, None),
+    "npcc": ("npcc_full.dyr", ("GENROU", "GENCLS", "IEEEX1", "TGOV1"), True, None),
 }
 
 
@@ -68,18 +77,22 @@ def andes_cases(andes_ready):
 @pytest.fixture(scope="module", params=list(DYR_EIG_CASES))
 def both(request, andes_cases, tmp_path_factory) -> dict:
     name = request.param
-    dyr_name, models, even_q = DYR_EIG_CASES[name]
+    dyr_name, models, even_q, at_limit = DYR_EIG_CASES[name]
     tmp = tmp_path_factory.mktemp(f"eig_{name}")
     raw = npcc_with_one_q_split(andes_cases, tmp) if even_q else andes_cases / name / f"{name}.raw"
     dyr = tmp / f"{name}_subset.dyr"
     write_dyr_subset(read_dyr(andes_cases / name / dyr_name), set(models), dyr)
     sc = dyr_scenario(tmp, raw, dyr, name)
     sim = Simulator(sc)
-    plant = linearize(sim)
+    if at_limit:  # refused, the state named; ANDES linearizes as if the limit were not there
+        with pytest.raises(ValueError, match=re.escape(f"(e.g. {at_limit})")):
+            linearize(sim)
+    plant = linearize(sim, require_inactive_limits=at_limit is None)
     ours = modal_analysis(plant.a, plant.states, plant.n_machines, plant.machine_buses)
     out = eig_oracle.run_eig_oracle(eig_oracle.files_eig_spec(raw, dyr, sim.case, sc.load_model),
                                     tmp / "andes")
-    return {"case": name, "sim": sim, "plant": plant, "ours": ours, "andes": out}
+    return {"case": name, "sim": sim, "plant": plant, "ours": ours, "andes": out,
+            "at_limit": at_limit}
 
 
 def _paired(ours: np.ndarray, theirs: np.ndarray) -> np.ndarray:
@@ -94,13 +107,15 @@ def _paired(ours: np.ndarray, theirs: np.ndarray) -> np.ndarray:
 def test_both_at_the_same_equilibrium(both):
     assert float(both["andes"]["init_residual"]) < 1e-8
     assert both["plant"].max_f < 1e-8
-    assert both["plant"].limits.n_limited > 0 and both["plant"].limits.n_at_limit == 0
+    limits = both["plant"].limits
+    assert limits.n_limited > 0 and limits.n_at_limit == (1 if both["at_limit"] else 0)
 
 
 def test_least_damped_oscillatory_modes_match_andes(both):
     modes = both["ours"].oscillatory()[:N_MODES]
-    assert len(modes) == N_MODES
     mu = both["andes"]["mu"]
+    # IEEE 14's 40 states have 7 oscillatory modes: all of them there
+    assert len(modes) == min(N_MODES, int(np.sum(mu.imag > 1e-5)))
     lam = np.array([md.eigenvalue for md in modes])
     paired = _paired(lam, mu[mu.imag > 0])
     f_andes = paired.imag / (2 * np.pi)
@@ -110,7 +125,7 @@ def test_least_damped_oscillatory_modes_match_andes(both):
     for md, fa, za in zip(modes, f_andes, zeta_andes, strict=True):
         print(f"  {md.freq_hz:.5f} Hz ζ {md.damping_ratio:.5f} | ANDES {fa:.5f} Hz ζ {za:.5f}"
               f"  ({md.top_states[0]['state']})")
-    print(f"{both['case']} dyr: {N_MODES} least-damped oscillatory modes, max |Δf| "
+    print(f"{both['case']} dyr: {len(modes)} least-damped oscillatory modes, max |Δf| "
           f"{df.max():.1e} Hz, max |Δζ| {dz.max():.1e}")  # docs/small_signal.md quotes these
     assert df.max() < FREQ_TOL_HZ and dz.max() < ZETA_TOL, (df.max(), dz.max())
 
