@@ -43,9 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="every machine's controller kind (aec, rnc, none or an installed "
                         "package's), or per machine DEFAULT,M=KIND,A-B=KIND (default: the "
                         "scenario's); a kind's internal states are linearized like the AEC's")
-    # a switch between the models a dynamics file gives (genrou is a dyr's, not linearized yet)
-    p.add_argument("--machine-model", choices=[m for m in MACHINE_MODELS if m != "genrou"],
-                   default=None)
+    # a switch between the models a dynamics file gives (genrou: a dyr's GENROU/GENCLS)
+    p.add_argument("--machine-model", choices=MACHINE_MODELS, default=None,
+                   help="default: the scenario's (genrou: a dyr scenario's GENROU and GENCLS "
+                        "units, with its governors and exciters)")
     p.add_argument("--exciter-input", choices=EXCITER_INPUTS, default=None)
     p.add_argument("--params", type=Path, default=None,
                    help="controllers' ROS parameters file (default: config/controllers.yaml)")
@@ -158,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
     print(label)
     print(f"{plant.n} plant states + {len(loop.ctrl.states)} controller states "
           f"({doc['controller_states']}); operating point t = {sim.t:g} s, max |f| = "
-          f"{plant.max_f:.1e}; exciter limits: {plant.limits.n_at_limit} of "
+          f"{plant.max_f:.1e}; exciter and governor limits: {plant.limits.n_at_limit} of "
           f"{plant.limits.n_limited} limited states at a limit")
     unstable = [md for md in modes.continuous.modes if md.damping_ratio < 0]
     if unstable:
