@@ -61,7 +61,8 @@ def bank_states(bank) -> list[tuple[int, str]]:
 def box_limits(grp, inputs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
     """A bank's per-state (lower, upper) non-windup limits through its own ``box_limits``
     (the one place for its limit logic), given the per-machine inputs its signature names
-    (exciters: ifd, vt; TGOV1: none); None for a bank without limits."""
+    (exciters: ifd, vt; TGOV1: none; omega is offered too); None for a bank without
+    limits."""
     fn = getattr(grp.bank, "box_limits", None)
     if fn is None:
         return None

@@ -297,7 +297,8 @@ def limit_margin(model, x: np.ndarray, y: np.ndarray, states: StateInfo | None =
     groups = bank_groups(model)
     if not groups:
         return LimitCheck(0, 0, math.inf, "")
-    inputs = {"vt": np.hypot(*model.terminal(y))}
+    # the per-machine inputs a bank's box_limits may name
+    inputs = {"vt": np.hypot(*model.terminal(y)), "omega": x[model.m:2 * model.m]}
     if model.groups:  # the field current: only the exciters' limits read it
         inputs["ifd"] = model.field_current_at(x, y)
     margins, labels = [], []
