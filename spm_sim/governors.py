@@ -60,6 +60,9 @@ class Tgov1Bank:
     """TGOV1 units (module docstring)."""
 
     KIND = "TGOV1"
+    # state-major layout (module docstring): state k of unit i is x[k n_units + i]; the
+    # small-signal analysis names the states from this (spm_sim.small_signal.bank_states)
+    STATE_ORDER = ("P_v", "x_LL")
 
     def __init__(self, p: Tgov1Params):
         for name in ("R", "T1", "T3"):
@@ -317,3 +320,12 @@ class Ieeeg1Bank:
 
     def unit_states(self, k: int) -> np.ndarray:
         return np.flatnonzero(self._unit_of == k)
+
+    def state_labels(self) -> list[tuple[int, str]]:
+        """(unit, name) of each state, in bank order (spm_sim.banks.bank_states): a unit has
+        only the lead-lag and steam stages its data give time constants for."""
+        names = np.empty(self.n_states, dtype=object)
+        names[self._i_ll], names[self.i_valve] = "x_LL", "P"
+        for name, (_, idx, _) in zip(IEEEG1_LAGS, self._stages, strict=True):
+            names[idx] = f"x_{name}"
+        return [(int(u), str(n)) for u, n in zip(self._unit_of, names, strict=True)]

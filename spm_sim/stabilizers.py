@@ -206,6 +206,13 @@ class StabilizerBankBase:
             v = v + np.bincount(self.unit_of, weights=self.c * xs, minlength=self.n_units)
         return v
 
+    def state_labels(self) -> list[tuple[int, str]]:
+        """(unit, name) of each state, in bank order (spm_sim.banks.bank_states): a unit's
+        states are its blocks' in the order of its linear system."""
+        first = self.state_offsets[self.unit_of]
+        return [(int(u), f"x{k - int(f)}") for k, (u, f) in
+                enumerate(zip(self.unit_of, first, strict=True))]
+
     def output(self, xs: np.ndarray, omega: np.ndarray, te: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
         """V_SS per unit and its slope through the output limit (1 inside, 0 at or beyond
