@@ -4,9 +4,11 @@ recording on or off and design variant, side by side in the same session.
 Each repetition runs every combination once, the variants of a combination one after the
 other (so a change in the machine's load hits them alike). Variants:
 
-- ``new``: this tree's defaults;
-- ``fifo``: this tree with ``--rt-priority 50`` (SCHED_FIFO for the simulator's loop);
-- ``fifo+pin``: and ``--cpus 1 --lock-memory``;
+- ``new``: this tree's defaults (realtime: the simulator's loop at SCHED_FIFO 50 where
+  permitted);
+- ``cfs``: this tree with ``--rt-priority 0`` (the default scheduler);
+- ``gil``, ``cfs+gil``: with ``--gil-interval 0.0005`` (0.5 ms, Python's default 5 ms);
+- ``pin``: with ``--cpus 1 --lock-memory``;
 - ``previous``: an earlier tree (``--previous DIR``, made with
   ``git archive <commit> | tar -x -C DIR``), run with this venv (PYTHONPATH=DIR).
 
@@ -41,8 +43,10 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = {"s1": "s1_line_outage", "s2": "s2_fault_bus1", "s3": "s3_multiple_faults"}
-VARIANTS = {"new": [], "fifo": ["--rt-priority", "50"],
-            "fifo+pin": ["--rt-priority", "50", "--cpus", "1", "--lock-memory"],
+VARIANTS = {"new": [], "cfs": ["--rt-priority", "0"],
+            "cfs+gil": ["--rt-priority", "0", "--gil-interval", "0.0005"],
+            "gil": ["--gil-interval", "0.0005"],
+            "pin": ["--cpus", "1", "--lock-memory"],
             "previous": []}
 SUMMARY = re.compile(r"realtime: (\d+) overruns, lag p50 ([\d.]+) ms, p99 ([\d.]+) ms, "
                      r"p99.9 ([\d.]+) ms, max lag ([\d.]+) ms")
@@ -110,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenarios", default="s2", help=f"of {','.join(SCENARIOS)}")
     p.add_argument("--kinds", default="aec,rnc,none")
     p.add_argument("--record", default="on,off")
-    p.add_argument("--variants", default="new,fifo", help=f"of {','.join(VARIANTS)}")
+    p.add_argument("--variants", default="new,cfs", help=f"of {','.join(VARIANTS)}")
     p.add_argument("--previous", type=Path, default=None)
     p.add_argument("--t-end", type=float, default=10.0)
     p.add_argument("--repeat", type=int, default=1)

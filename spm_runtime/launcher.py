@@ -78,7 +78,7 @@ from spm_runtime.processes import (
     pss_mb,
 )
 from spm_runtime.qos import STATUS_QOS
-from spm_runtime.realtime_os import RealtimeOptions
+from spm_runtime.realtime_os import REALTIME_PRIORITY, RealtimeOptions
 from spm_runtime.recorder import recording_problem
 from spm_runtime.routes import TRANSPORT_PARAMETER, TRANSPORTS
 from spm_runtime.shm import remove_stale_fastdds_segments
@@ -139,10 +139,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: end the run (exit code 6, 'fell behind real time') when a "
                         "step starts more than S seconds after its tick (default: no limit)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                   help="the simulator's loop thread at SCHED_FIFO priority N (1-99) where "
-                        "permitted (a warning where not; docs/performance.md, 'Realtime')")
+                   help="the simulator's loop thread at SCHED_FIFO priority N (1-99; 0: the "
+                        "default scheduler) where permitted, a warning where not (default: "
+                        f"{REALTIME_PRIORITY} in realtime mode, 0 in lockstep; "
+                        "docs/performance.md, 'Realtime')")
     p.add_argument("--cpus", default=None, metavar="LIST",
                    help="pin the simulator's loop thread to these CPUs (e.g. 1 or 0,1)")
+    p.add_argument("--gil-interval", type=float, default=None, metavar="S",
+                   help="the simulator process's GIL switch interval (sys.setswitchinterval; "
+                        "Python's default 0.005 s): how long its loop can wait for the "
+                        "interpreter held by another of its threads")
     p.add_argument("--lock-memory", action="store_true",
                    help="lock the simulator's memory (mlockall) where permitted")
     p.add_argument("--trace", type=Path, default=None, metavar="FILE",
@@ -272,6 +278,8 @@ def check_options(args: argparse.Namespace) -> None:
                          f"{args.realtime_factor}")
     if args.rt_priority is not None or args.cpus is not None:  # the node's own check, early
         RealtimeOptions(args.rt_priority or 0, RealtimeOptions.parse_cpus(args.cpus or ""))
+    if args.gil_interval is not None:
+        RealtimeOptions(gil_interval_s=args.gil_interval)
     if args.clock_every is not None and args.clock_every < 1:
         raise ValueError(f"--clock-every must be an integer >= 1, got {args.clock_every}")
     if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
@@ -360,6 +368,7 @@ def make_plan(args: argparse.Namespace) -> RunPlan:
                        ("trace", str(args.trace.resolve()) if args.trace else None),
                        ("rt_priority", args.rt_priority), ("cpus", args.cpus),
                        ("lock_memory", True if args.lock_memory else None),
+                       ("gil_interval_s", args.gil_interval),
                        ("controller_kind", args.controller if label != "mixed" else None),
                        ("exciter_input", args.exciter_input)):
         if value is not None:

@@ -11,6 +11,12 @@ fair slice whatever their nice value); SCHED_FIFO runs the loop before any of th
 
 The priority and the pinning are set on the calling thread only (Linux applies both per
 thread): the loop's thread, after the middleware's threads exist, so those stay as they were.
+
+Why a GIL switch interval: a Python thread that wants the interpreter waits for the holder to
+release it, and asks it to only after the switch interval (5 ms by default,
+sys.getswitchinterval); the loop's thread, woken at its tick while another thread of the
+process (the middleware's callbacks, the recording's status listener) holds the interpreter,
+can lose that long, preempted or not. A shorter interval bounds the wait.
 """
 
 from __future__ import annotations
@@ -19,13 +25,19 @@ import contextlib
 import ctypes
 import ctypes.util
 import logging
+import math
 import os
 import resource
+import sys
 from dataclasses import dataclass
 
 _LOG = logging.getLogger(__name__)
 
 MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h>
+# realtime mode's default priority for the loop thread (lockstep: none), as ros2_control's
+# controller manager asks 50 for its loop by default; above the kernel's default threaded
+# interrupt handlers' 50 it would delay them. Measured: docs/performance.md, "Realtime"
+REALTIME_PRIORITY = 50
 
 
 @dataclass(frozen=True)
@@ -36,6 +48,7 @@ class RealtimeOptions:
     rt_priority: int = 0
     cpus: tuple[int, ...] = ()
     lock_memory: bool = False
+    gil_interval_s: float = 0.0  # sys.setswitchinterval for the process; 0: Python's own
 
     def __post_init__(self) -> None:
         if not 0 <= self.rt_priority <= 99:
@@ -44,6 +57,8 @@ class RealtimeOptions:
         bad = [c for c in self.cpus if not 0 <= c < n_cpus]
         if bad:
             raise ValueError(f"cpus {bad} not on this machine (CPUs 0-{n_cpus - 1})")
+        if not (math.isfinite(self.gil_interval_s) and self.gil_interval_s >= 0):
+            raise ValueError(f"gil_interval_s must be >= 0, got {self.gil_interval_s}")
 
     @classmethod
     def parse_cpus(cls, text: str) -> tuple[int, ...]:
@@ -56,12 +71,15 @@ class RealtimeOptions:
 
     @property
     def any(self) -> bool:
-        return bool(self.rt_priority or self.cpus or self.lock_memory)
+        return bool(self.rt_priority or self.cpus or self.lock_memory or self.gil_interval_s)
 
 
 def apply(options: RealtimeOptions) -> list[str]:
     """Ask for each option; what was granted, as text (each refusal logged as a warning)."""
     granted: list[str] = []
+    if options.gil_interval_s:
+        sys.setswitchinterval(options.gil_interval_s)
+        granted.append(f"GIL switch interval {options.gil_interval_s * 1e3:g} ms")
     if options.rt_priority:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(options.rt_priority))

@@ -74,7 +74,7 @@ from spm_runtime.qos import (
     lockstep_profiles,
     profile,
 )
-from spm_runtime.realtime_os import RealtimeOptions
+from spm_runtime.realtime_os import REALTIME_PRIORITY, RealtimeOptions
 from spm_runtime.routes import Route, SubscriberLook
 from spm_runtime.spin import LOOPS, install_sigterm_as_shutdown, make_loop
 from spm_runtime.status_listener import StatusListener
@@ -148,11 +148,14 @@ class SimulatorNode(Node):
             raise ValueError(f"parameter max_lag_s must be >= 0, got {self.max_lag_s!r}")
         # the loop thread's scheduling, CPUs and memory (spm_runtime.realtime_os)
         self.os_options = RealtimeOptions(
-            int(self.declare_parameter("rt_priority", int(runtime.get("rt_priority", 0))).value),
+            int(self.declare_parameter("rt_priority", int(runtime.get(
+                "rt_priority", REALTIME_PRIORITY if self.mode == "realtime" else 0))).value),
             RealtimeOptions.parse_cpus(str(self.declare_parameter(
                 "cpus", str(runtime.get("cpus", ""))).value)),
             bool(self.declare_parameter("lock_memory", bool(runtime.get("lock_memory", False))
-                                        ).value))
+                                        ).value),
+            float(self.declare_parameter("gil_interval_s",
+                                         float(runtime.get("gil_interval_s", 0.0))).value))
         # /clock every n-th sample. Each /clock wakes all 55 other processes; the nodes take
         # their sample times from the message stamps and need /clock only for ROS time, so
         # 10 (0.1 s of simulated time at dt_control = 10 ms) costs nothing and measured +70%

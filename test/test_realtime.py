@@ -8,6 +8,7 @@ from __future__ import annotations
 import gc
 import math
 import os
+import sys
 import threading
 import time
 
@@ -84,8 +85,19 @@ def test_realtime_options_are_checked():
         RealtimeOptions(cpus=(os.cpu_count() or 1,))
     with pytest.raises(ValueError, match="CPU numbers"):
         RealtimeOptions.parse_cpus("one")
+    with pytest.raises(ValueError, match="gil_interval_s"):
+        RealtimeOptions(gil_interval_s=-1.0)
     assert RealtimeOptions.parse_cpus(" 1,0,1 ") == (0, 1)
     assert not RealtimeOptions().any and RealtimeOptions(lock_memory=True).any
+
+
+def test_the_gil_interval_is_the_processs():
+    before = sys.getswitchinterval()
+    try:
+        assert apply(RealtimeOptions(gil_interval_s=0.0005)) == ["GIL switch interval 0.5 ms"]
+        assert sys.getswitchinterval() == pytest.approx(0.0005)
+    finally:
+        sys.setswitchinterval(before)
 
 
 def test_pinning_applies_to_the_calling_thread_only():
