@@ -78,7 +78,7 @@ from spm_runtime.processes import (
     pss_mb,
 )
 from spm_runtime.qos import STATUS_QOS
-from spm_runtime.realtime_os import REALTIME_PRIORITY, RealtimeOptions
+from spm_runtime.realtime_os import REALTIME_GIL_INTERVAL_S, REALTIME_PRIORITY, RealtimeOptions
 from spm_runtime.recorder import recording_problem
 from spm_runtime.routes import TRANSPORT_PARAMETER, TRANSPORTS
 from spm_runtime.shm import remove_stale_fastdds_segments
@@ -146,9 +146,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cpus", default=None, metavar="LIST",
                    help="pin the simulator's loop thread to these CPUs (e.g. 1 or 0,1)")
     p.add_argument("--gil-interval", type=float, default=None, metavar="S",
-                   help="the simulator process's GIL switch interval (sys.setswitchinterval; "
-                        "Python's default 0.005 s): how long its loop can wait for the "
-                        "interpreter held by another of its threads")
+                   help="the simulator process's GIL switch interval (sys.setswitchinterval): "
+                        "how long its loop can wait for the interpreter held by another of "
+                        f"its threads (default: {REALTIME_GIL_INTERVAL_S:g} s in realtime "
+                        "mode, Python's 0.005 s in lockstep)")
     p.add_argument("--lock-memory", action="store_true",
                    help="lock the simulator's memory (mlockall) where permitted")
     p.add_argument("--trace", type=Path, default=None, metavar="FILE",

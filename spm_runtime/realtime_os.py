@@ -38,6 +38,9 @@ MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h>
 # controller manager asks 50 for its loop by default; above the kernel's default threaded
 # interrupt handlers' 50 it would delay them. Measured: docs/performance.md, "Realtime"
 REALTIME_PRIORITY = 50
+# realtime mode's default GIL switch interval (lockstep: Python's 5 ms), measured in
+# docs/performance.md, "Realtime"
+REALTIME_GIL_INTERVAL_S = 5e-4
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,7 @@ from spm_runtime.qos import (
     lockstep_profiles,
     profile,
 )
-from spm_runtime.realtime_os import REALTIME_PRIORITY, RealtimeOptions
+from spm_runtime.realtime_os import REALTIME_GIL_INTERVAL_S, REALTIME_PRIORITY, RealtimeOptions
 from spm_runtime.routes import Route, SubscriberLook
 from spm_runtime.spin import LOOPS, install_sigterm_as_shutdown, make_loop
 from spm_runtime.status_listener import StatusListener
@@ -107,6 +107,10 @@ from spm_sim.simulator import SimulationDiverged, Simulator, unit_field_limits
 
 MODES = ("lockstep", "realtime")
 TAKE_PASS_S = 1e-4  # realtime: the shortest wait of a step, to take what is waiting
+# realtime: the last stretch before a tick is a plain sleep, not the wait set's: a pass of the
+# wait set (every subscription added again, rcl's timed wait) wakes 0.4-0.5 ms after its
+# timeout, which was the median lag (docs/performance.md, "Realtime")
+TICK_SLEEP_S = 1e-3
 MISSING = ("hold", "zero")
 
 
@@ -154,8 +158,9 @@ class SimulatorNode(Node):
                 "cpus", str(runtime.get("cpus", ""))).value)),
             bool(self.declare_parameter("lock_memory", bool(runtime.get("lock_memory", False))
                                         ).value),
-            float(self.declare_parameter("gil_interval_s",
-                                         float(runtime.get("gil_interval_s", 0.0))).value))
+            float(self.declare_parameter("gil_interval_s", float(runtime.get(
+                "gil_interval_s", REALTIME_GIL_INTERVAL_S if self.mode == "realtime" else 0.0
+            ))).value))
         # /clock every n-th sample. Each /clock wakes all 55 other processes; the nodes take
         # their sample times from the message stamps and need /clock only for ROS time, so
         # 10 (0.1 s of simulated time at dt_control = 10 ms) costs nothing and measured +70%
@@ -584,7 +589,10 @@ class SimulatorNode(Node):
             if self.trace is not None:
                 self.trace.flushed(time.perf_counter() - began)
         due = self.wall_start + self.pacing.period_s * self.sim.step_index
-        self.spin_until(max(due, time.monotonic() + TAKE_PASS_S))
+        self.spin_until(max(due - TICK_SLEEP_S, time.monotonic() + TAKE_PASS_S))
+        rest = due - time.monotonic()
+        if rest > 0:  # what comes meanwhile is taken in the step (collect_commands)
+            time.sleep(rest)
         self.pacing.started(max(0.0, time.monotonic() - due))
         self.begin_trace(due)
 
