@@ -12,7 +12,9 @@ other (so a change in the machine's load hits them alike). Variants:
 - ``previous``: an earlier tree (``--previous DIR``, made with
   ``git archive <commit> | tar -x -C DIR``), run with this venv (PYTHONPATH=DIR).
 
-Each run's figures come from its summary line (``realtime: N overruns, lag p50 ...``), which
+Each run's steal column is the CPU time the hypervisor took from this virtual machine's CPUs
+during it (/proc/stat), which no setting inside the machine prevents. Each run's figures come
+from its summary line (``realtime: N overruns, lag p50 ...``), which
 every version prints; this tree's runs also leave a step trace (``--traces DIR``, read with
 scripts/realtime_trace.py). ``--histogram PNG`` draws the lag histograms of this tree's runs
 of the first repetition. ``--processes`` runs the 54 controller processes instead of the
@@ -51,6 +53,14 @@ VARIANTS = {"new": [], "cfs": ["--rt-priority", "0"],
 SUMMARY = re.compile(r"realtime: (\d+) overruns, lag p50 ([\d.]+) ms, p99 ([\d.]+) ms, "
                      r"p99.9 ([\d.]+) ms, max lag ([\d.]+) ms")
 FIELDS = ("overruns", "p50", "p99", "p99.9", "max")
+TICK_MS = 1e3 / os.sysconf("SC_CLK_TCK")
+
+
+def steal_ms() -> float:
+    """CPU time the hypervisor gave other guests while this machine's CPUs wanted it
+    (/proc/stat 'steal', all CPUs): a run's stalls that no setting here can prevent."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    return float(fields[8]) * TICK_MS if len(fields) > 8 else float("nan")
 
 
 def scenario_file(name: str, dt_control: float | None, workdir: Path) -> str:
@@ -82,14 +92,16 @@ def one_run(args: argparse.Namespace, scenario: str, kind: str, record: bool, va
     env = dict(os.environ)
     if previous:
         env["PYTHONPATH"] = str(args.previous)
+    stolen = steal_ms()
     done = subprocess.run(cmd, env=env, cwd=args.previous if previous else REPO,
                           capture_output=True, text=True, timeout=900)
+    stolen = steal_ms() - stolen
     found = SUMMARY.search(done.stdout)
     if done.returncode != 0 or found is None:
         raise SystemExit(f"{tag} failed (exit {done.returncode}):\n{done.stdout[-2000:]}"
                          f"{done.stderr[-2000:]}")
     figures = dict(zip(FIELDS, (int(found[1]), *map(float, found.groups()[1:])), strict=True))
-    return {"tag": tag, "trace": str(trace) if trace else None, **figures}
+    return {"tag": tag, "trace": str(trace) if trace else None, "steal_ms": stolen, **figures}
 
 
 def table(results: list[dict]) -> str:
@@ -97,13 +109,14 @@ def table(results: list[dict]) -> str:
     for r in results:
         groups.setdefault((r["scenario"], r["kind"], r["record"], r["variant"]), []).append(r)
     lines = ["| scenario | kind | recording | variant | runs | overruns | lag p50 ms | p99 ms "
-             "| p99.9 ms | max ms |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| p99.9 ms | max ms | steal ms |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (scenario, kind, record, variant), runs in groups.items():
         cells = [f"{sum(r['overruns'] for r in runs)}"]
         for name in FIELDS[1:]:  # the median over runs, and the worst run in brackets
             values = [r[name] for r in runs]
             cells.append(f"{np.median(values):.2f}" + (f" ({max(values):.2f})"
                                                         if len(values) > 1 else ""))
+        cells.append("/".join(f"{r['steal_ms']:.0f}" for r in runs))  # each run's
         lines.append(f"| {scenario} | {kind} | {'on' if record else 'off'} | {variant} | "
                      f"{len(runs)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -150,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
                     done = len(results)
                     eta = (time.monotonic() - began) / done * (total - done)
                     print(f"[{done}/{total}, ETA {eta:.0f} s] {tag}: {r['overruns']} overruns, "
-                          f"p99 {r['p99']:.2f} ms, max {r['max']:.2f} ms", flush=True)
+                          f"p99 {r['p99']:.2f} ms, max {r['max']:.2f} ms, steal "
+                          f"{r['steal_ms']:.0f} ms", flush=True)
     print(f"\nrealtime, {args.t_end:g} s each, "
           f"{'54 controller processes' if args.processes else 'composed'}; load at the end "
           f"{os.getloadavg()[0]:.2f}\n")

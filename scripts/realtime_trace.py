@@ -81,10 +81,13 @@ def histogram(paths: list[Path], out: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 3.6))
     lags = [read_trace(p)["lag"] for p in paths]
-    top = max(max(x.max() for x in lags), 1e-3)
-    bins = np.linspace(0.0, top * 1.02, 60)
+    floor = 0.01  # ms: a lag below it is drawn in the first bin
+    top = max(max(x.max() for x in lags), 10 * floor)
+    bins = np.geomspace(floor, top * 1.05, 60)
     for path, lag in zip(paths, lags, strict=True):
-        ax.hist(lag, bins=bins, histtype="step", label=path.stem, linewidth=1.2)
+        ax.hist(np.maximum(lag, floor), bins=bins, histtype="step", label=path.stem,
+                linewidth=1.2)
+    ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("lag of a step's start behind its tick, ms")
     ax.set_ylabel("steps")
