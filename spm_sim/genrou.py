@@ -31,8 +31,9 @@ r_a + j x''_d and the saturated q-axis.
 
 A classical unit (PSS/E GENCLS, ANDES GENCLS: a constant E' behind r_a + j x'_d) is the same
 equations with x_d = x_q = x'_d = x'_q = x''_d, x_l = 0 and no saturation: then ψ''_d = E'_q,
-ψ''_q = e'_d = 0, X_ad I_fd = X_aq I_1q + ... = E'_q, so E'_q and E'_d stand still with
-E_fd = E_fd0; its damper rows are set to 0 (they feed nothing there).
+ψ''_q = e'_d = 0, X_ad I_fd = X_aq I_1q + ... = E'_q, so E'_q and E'_d stand still; E_fd
+does not enter its E'_q row (a controller's u on such a unit has nothing to act on: PSS/E's
+and ANDES's GENCLS have no field), and its damper rows are set to 0 (they feed nothing).
 """
 
 from __future__ import annotations
@@ -128,7 +129,9 @@ class GenrouBank:
                              f"(machines {bad.tolist()})")
         self.H, self.D = p.H.copy(), p.D.copy()
         self.k_omega = OMEGA_S / (2.0 * self.H)
-        self.td0 = p.Td10.copy()  # E_fd enters dE'_q/dt through 1/T'_d0, as for two-axis
+        # E_fd enters dE'_q/dt through 1/T'_d0, as for two-axis; not at all for a classical
+        # unit, whose E' is constant whatever a controller's u asks (1/inf = 0)
+        self.td0 = np.where(cls, np.inf, p.Td10)
         self.xdp = p.xd1.copy()
         self.gd1 = (p.xd2 - p.xl) / (p.xd1 - p.xl)
         self.gq1 = (p.xd2 - p.xl) / (p.xq1 - p.xl)  # x''_q = x''_d
@@ -241,7 +244,7 @@ class GenrouBank:
         p = self.p
         d_omega = self.k_omega * (pm - pt.te - self.D * omega / OMEGA_S)
         d_ed = pt.xaq / p.Tq10  # E'_d = -e'_d
-        d_eq = (efd - pt.ifd) / p.Td10
+        d_eq = (efd - pt.ifd) / self.td0  # a classical unit's 0 (its X_ad I_fd = E'_q)
         d_kd = self.dampers * (-kd + eq - (p.xd1 - p.xl) * pt.i_d) / p.Td20
         d_kq = self.dampers * (-kq - ed + (p.xq1 - p.xl) * pt.i_q) / p.Tq20
         return omega, d_omega, d_ed, d_eq, d_kd, d_kq
@@ -258,5 +261,5 @@ class GenrouBank:
         g_kq[D_KQ] -= 1.0
         g_kq[D_ED] -= 1.0
         return {"omega": -self.k_omega * g["te"], "ed": g["xaq"] / p.Tq10,
-                "eq": -g["ifd"] / p.Td10, "kd": self.dampers * g_kd / p.Td20,
+                "eq": -g["ifd"] / self.td0, "kd": self.dampers * g_kd / p.Td20,
                 "kq": self.dampers * g_kq / p.Tq20}

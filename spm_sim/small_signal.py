@@ -328,15 +328,15 @@ def limit_margin(model, x: np.ndarray, y: np.ndarray, states: StateInfo | None =
 
 
 def _warn_dropped_inputs(fu: np.ndarray, keep: np.ndarray) -> None:
-    """A dropped state that u drives: a GENCLS unit's E'_q, which the simulator moves through
-    E_fd = E_fd0 + u (its placeholder T'_d0) while the linear model holds E' constant, as
-    the GENCLS model does. Said, not hidden: the closed loop then leaves that path out."""
+    """A dropped state that u drives would be a path the closed loop leaves out: said, not
+    hidden. (A GENCLS unit's E'_q, the one such state once, no longer takes E_fd:
+    spm_sim.genrou.)"""
     dropped = np.ones(fu.shape[0], dtype=bool)
     dropped[keep] = False
     units = np.flatnonzero(np.any(fu[dropped] != 0.0, axis=0))
     if len(units):
-        log.warning("u of machine(s) %s reaches a dropped state (a GENCLS unit's E'_q); the "
-                    "linear model holds it constant", [int(MachineId.from_position(int(j)))
+        log.warning("u of machine(s) %s reaches a dropped state; the linear model holds it "
+                    "constant", [int(MachineId.from_position(int(j)))
                                                        for j in units])
 
 
