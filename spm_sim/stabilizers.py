@@ -117,10 +117,15 @@ def _lead_lag(t1: float, t2: float, k: float = 1.0):
     return np.array([[-1.0 / t2]]), np.array([1.0 / t2]), np.array([k * (1.0 - r)]), k * r
 
 
-def _washout_or_lag(t: float, k: float):
-    """WashoutOrLag: sK/(1 + sT); K <= 0: the lag 1/(1 + sT) (ANDES's zero_out)."""
-    if k <= 0.0:
-        return np.array([[-1.0 / t]]), np.array([1.0 / t]), np.array([1.0]), 0.0
+def _washout(p: Mapping[str, float], kind: str, unit: str, t_name: str, k_name: str):
+    """ANDES's WashoutOrLag sK/(1 + sT) with T = p[t_name], K = p[k_name]; its lag form for
+    K = 0 (zero_out: no washout) is not modelled, and T must be > 0: both refused."""
+    t, k = p[t_name], p[k_name]
+    if not t > 0.0:
+        raise StabilizerError(f"{kind} {unit}: the washout's {t_name} must be > 0")
+    if not k > 0.0:
+        raise StabilizerError(f"{kind} {unit}: {k_name} = 0 (no washout: a lag) is not "
+                              "modelled")
     return np.array([[-1.0 / t]]), np.array([1.0 / t]), np.array([-k / t]), k / t
 
 
@@ -246,18 +251,14 @@ class IEEESTBank(StabilizerBankBase):
     KIND = "IEEEST"
 
     def _unit_system(self, p, sn_sb, unit):
-        if not p["T6"] > 0.0:
-            raise StabilizerError(f"IEEEST {unit}: the washout's T6 must be > 0")
-        if not p["T5"] > 0.0:
-            raise StabilizerError(f"IEEEST {unit}: T5 = 0 (no washout: a lag) is not "
-                                  "modelled")
+        washout = _washout(p, self.KIND, unit, "T6", "T5")  # refused before the rest
         s = _SS.signal(_signal(p["MODE"], sn_sb, unit, self.KIND, "MODE"))
         s = s.then(*_lag_2nd(1.0, p["A1"], p["A2"]))
         s = s.then(*_lead_lag_2nd(p["A3"], p["A4"], p["A5"], p["A6"]))
         s = s.then(*_lead_lag(p["T1"], p["T2"]))
         s = s.then(*_lead_lag(p["T3"], p["T4"]))
         s = s.then(*_gain(p["KS"]))
-        return s.then(*_washout_or_lag(p["T6"], p["T5"]))
+        return s.then(*washout)
 
 
 class ST2CUTBank(StabilizerBankBase):
@@ -266,15 +267,11 @@ class ST2CUTBank(StabilizerBankBase):
     KIND = "ST2CUT"
 
     def _unit_system(self, p, sn_sb, unit):
-        if not p["T4"] > 0.0:
-            raise StabilizerError(f"ST2CUT {unit}: the washout's T4 must be > 0")
-        if not p["T3"] > 0.0:
-            raise StabilizerError(f"ST2CUT {unit}: T3 = 0 (no washout: a lag) is not "
-                                  "modelled")
+        washout = _washout(p, self.KIND, unit, "T4", "T3")  # refused before the rest
         one = _SS.signal(_signal(p["MODE"], sn_sb, unit, self.KIND, "MODE"))
         two = _SS.signal(_signal(p["MODE2"], sn_sb, unit, self.KIND, "MODE2"))
         s = one.then(*_lag(p["K1"], p["T1"])).plus(two.then(*_lag(p["K2"], p["T2"])))
-        s = s.then(*_washout_or_lag(p["T4"], p["T3"]))
+        s = s.then(*washout)
         s = s.then(*_lead_lag(p["T5"], p["T6"]))
         s = s.then(*_lead_lag(p["T7"], p["T8"]))
         return s.then(*_lead_lag(p["T9"], p["T10"]))
