@@ -73,13 +73,25 @@ def both(request, andes_ready, tmp_path_factory) -> dict:
     return {"case": request.param, "sim": sim, "plant": plant, "ours": ours, "andes": out}
 
 
-def _paired(ours: np.ndarray, theirs: np.ndarray) -> np.ndarray:
-    """theirs reordered so that theirs[i] is paired with ours[i] (one-to-one, nearest)."""
+def paired(ours: np.ndarray, theirs: np.ndarray) -> np.ndarray:
+    """theirs reordered so that theirs[i] is paired with ours[i] (one-to-one, nearest; NaN
+    where theirs has fewer)."""
     cost = np.abs(ours[:, None] - theirs[None, :])
     rows, cols = linear_sum_assignment(cost)
-    out = np.empty_like(ours)
+    out = np.full(len(ours), np.nan + 0j)
     out[rows] = theirs[cols]
     return out
+
+
+def mode_differences(modes, mu: np.ndarray) -> tuple[np.ndarray, ...]:
+    """ANDES's frequency and damping ratio of the eigenvalue paired with each of our modes,
+    and |Δf|, |Δζ| (Hz, -)."""
+    match = paired(np.array([md.eigenvalue for md in modes]), mu[mu.imag > 0])
+    f_andes = match.imag / (2 * np.pi)
+    zeta_andes = -match.real / np.abs(match)
+    df = np.abs(f_andes - [md.freq_hz for md in modes])
+    dz = np.abs(zeta_andes - [md.damping_ratio for md in modes])
+    return f_andes, zeta_andes, df, dz
 
 
 def test_andes_initializes_at_the_same_equilibrium(both):
@@ -91,8 +103,7 @@ def test_every_eigenvalue_matches_andes(both):
     lam = both["ours"].eigenvalues
     mu = both["andes"]["mu"]
     assert len(mu) == len(lam), "ANDES and the product reduce to different state counts"
-    paired = _paired(lam, mu)
-    err = np.abs(paired - lam) / np.maximum(1.0, np.abs(lam))
+    err = np.abs(paired(lam, mu) - lam) / np.maximum(1.0, np.abs(lam))
     print(f"{both['case']}: {len(lam)} eigenvalues, max rel. difference {err.max():.1e}")
     assert err.max() < EIG_REL_TOL
 
@@ -100,13 +111,7 @@ def test_every_eigenvalue_matches_andes(both):
 def test_least_damped_electromechanical_modes_match_andes(both):
     modes = both["ours"].oscillatory(electromechanical_only=True)[:N_MODES]
     assert len(modes) == N_MODES
-    mu = both["andes"]["mu"]
-    lam = np.array([md.eigenvalue for md in modes])
-    paired = _paired(lam, mu[mu.imag > 0])
-    f_andes = paired.imag / (2 * np.pi)
-    zeta_andes = -paired.real / np.abs(paired)
-    df = np.abs(f_andes - [md.freq_hz for md in modes])
-    dz = np.abs(zeta_andes - [md.damping_ratio for md in modes])
+    f_andes, zeta_andes, df, dz = mode_differences(modes, both["andes"]["mu"])
     for md, fa, za in zip(modes, f_andes, zeta_andes, strict=True):
         print(f"  {md.freq_hz:.5f} Hz ζ {md.damping_ratio:.5f} | ANDES {fa:.5f} Hz ζ {za:.5f}")
     print(f"{both['case']}: max |Δf| {df.max():.1e} Hz, max |Δζ| {dz.max():.1e}")
@@ -161,5 +166,5 @@ def test_tolerances_are_meaningful():
     a[plant.states.names.index(f"omega[{j + 1}]")] /= 1.01  # dω/dt ∝ 1/H: the whole row
     other = modal_analysis(a, plant.states, plant.n_machines)
     lam = np.array([md.eigenvalue for md in modes])
-    moved = _paired(lam, np.array([md.eigenvalue for md in other.oscillatory(True)]))
+    moved = paired(lam, np.array([md.eigenvalue for md in other.oscillatory(True)]))
     assert np.max(np.abs(moved.imag - lam.imag)) / (2 * np.pi) > FREQ_TOL_HZ

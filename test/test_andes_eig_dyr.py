@@ -34,7 +34,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import load_script
-from scipy.optimize import linear_sum_assignment
+from test_andes_eig import mode_differences, paired
 from test_case_readers import machine_id, npcc_with_one_q_split, write_dyr_subset
 
 from spm_sim import psse_raw
@@ -98,15 +98,6 @@ def both(request, andes_cases, tmp_path_factory) -> dict:
             "at_limit": at_limit}
 
 
-def _paired(ours: np.ndarray, theirs: np.ndarray) -> np.ndarray:
-    """theirs reordered so that theirs[i] is paired with ours[i] (one-to-one, nearest)."""
-    cost = np.abs(ours[:, None] - theirs[None, :])
-    rows, cols = linear_sum_assignment(cost)
-    out = np.full(len(ours), np.nan + 0j)
-    out[rows] = theirs[cols]
-    return out
-
-
 def test_both_at_the_same_equilibrium(both):
     assert float(both["andes"]["init_residual"]) < 1e-8
     assert both["plant"].max_f < 1e-8
@@ -119,12 +110,7 @@ def test_least_damped_oscillatory_modes_match_andes(both):
     mu = both["andes"]["mu"]
     # IEEE 14's 40 states have 7 oscillatory modes: all of them there
     assert len(modes) == min(N_MODES, int(np.sum(mu.imag > 1e-5)))
-    lam = np.array([md.eigenvalue for md in modes])
-    paired = _paired(lam, mu[mu.imag > 0])
-    f_andes = paired.imag / (2 * np.pi)
-    zeta_andes = -paired.real / np.abs(paired)
-    df = np.abs(f_andes - [md.freq_hz for md in modes])
-    dz = np.abs(zeta_andes - [md.damping_ratio for md in modes])
+    f_andes, zeta_andes, df, dz = mode_differences(modes, mu)
     for md, fa, za in zip(modes, f_andes, zeta_andes, strict=True):
         print(f"  {md.freq_hz:.5f} Hz ζ {md.damping_ratio:.5f} | ANDES {fa:.5f} Hz ζ {za:.5f}"
               f"  ({md.top_states[0]['state']})")
@@ -138,8 +124,7 @@ def test_every_eigenvalue_matches_andes(both):
     mu = both["andes"]["mu"]
     print(f"{both['case']} dyr: {len(lam)} eigenvalues (ANDES {len(mu)})")
     assert len(mu) == len(lam), "ANDES and the product reduce to different state counts"
-    paired = _paired(lam, mu)
-    err = np.abs(paired - lam) / np.maximum(1.0, np.abs(lam))
+    err = np.abs(paired(lam, mu) - lam) / np.maximum(1.0, np.abs(lam))
     worst = int(np.argmax(err))
     print(f"{both['case']} dyr: max |Δλ|/max(1, |λ|) {err.max():.1e} (at λ = "
           f"{lam[worst]:.4f})")
