@@ -93,15 +93,21 @@ def test_genrou_run_keeps_synchronism_and_the_governor_acts(tmp_path):
     assert abs(pv - gov.bank.tm0[0]) > 1e-4
 
 
-def test_dyr_dynamics_refuse_what_they_do_not_simulate(tmp_path):
-    path = write_case(tmp_path, full_dyr() + "3 'GENSAL' 1" + " 1.0" * 12 + " /\n")
-    with pytest.raises(UnsupportedRecordError, match=r"GENSAL at bus 3 id 1.*small\.dyr:6"):
+def refused_then_dropped(path, refused: str, dropped: str) -> Simulator:
+    """The scenario at path refused (UnsupportedRecordError matching `refused`), then, with
+    its case's drop_unsupported, simulated with a warning matching `dropped`."""
+    with pytest.raises(UnsupportedRecordError, match=refused):
         Simulator(load_scenario(path))
     doc = yaml.safe_load(path.read_text())
     doc["case"]["drop_unsupported"] = True
     path.write_text(yaml.safe_dump(doc))
-    with pytest.warns(UnsupportedRecordWarning, match="GENSAL"):
-        sim = Simulator(load_scenario(path))
+    with pytest.warns(UnsupportedRecordWarning, match=dropped):
+        return Simulator(load_scenario(path))
+
+
+def test_dyr_dynamics_refuse_what_they_do_not_simulate(tmp_path):
+    path = write_case(tmp_path, full_dyr() + "3 'GENSAL' 1" + " 1.0" * 12 + " /\n")
+    sim = refused_then_dropped(path, r"GENSAL at bus 3 id 1.*small\.dyr:6", "GENSAL")
     assert sim.model.genrou
     case = load_case(tmp_path / "small.raw")
     (tmp_path / "small.dyr").write_text(f"1 {GENROU}")

@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import yaml
-from test_genrou import DC_EXCITER, GENROU, assert_jacobian_is_exact, write_case
+from test_genrou import (
+    DC_EXCITER,
+    GENROU,
+    assert_jacobian_is_exact,
+    refused_then_dropped,
+    write_case,
+)
 
-from spm_sim.case_io import UnsupportedRecordError, UnsupportedRecordWarning
 from spm_sim.dynamics import DynamicsError
 from spm_sim.scenario import load_scenario
 from spm_sim.simulator import Simulator
@@ -155,12 +159,6 @@ def test_unmodelled_forms_are_refused_naming_the_unit(tmp_path):
 
 def test_stabilizer_without_a_simulated_exciter_is_refused_or_dropped(tmp_path):
     path = write_case(tmp_path, f"1 {GENROU}3 {GENROU}3 {EXST1}1 {IEEEST}")
-    with pytest.raises(UnsupportedRecordError, match=r"IEEEST at bus 1 id 1: its unit has no "
-                       r"simulated exciter \(.*small\.dyr:4\)"):
-        Simulator(load_scenario(path))
-    doc = yaml.safe_load(path.read_text())
-    doc["case"]["drop_unsupported"] = True
-    path.write_text(yaml.safe_dump(doc))
-    with pytest.warns(UnsupportedRecordWarning, match="IEEEST"):
-        sim = Simulator(load_scenario(path))
+    sim = refused_then_dropped(path, r"IEEEST at bus 1 id 1: its unit has no simulated "
+                               r"exciter \(.*small\.dyr:4\)", "IEEEST")
     assert not sim.model.stabilizers
