@@ -49,7 +49,7 @@ def _scenario(machine_model: str, exciter_input: str, **extra):
         solver={"tol": 1e-12}, **extra)
 
 
-def _perturb(sim: Simulator, index: int, eps: float) -> None:
+def perturb(sim: Simulator, index: int, eps: float) -> None:
     """One state's initial value moved by eps, the network re-solved for it."""
     x = sim.x.copy()
     x[index] += eps
@@ -66,7 +66,7 @@ def _run_both(machine_model: str, exciter_input: str, kind: str):
     step = loop.sampled("trapezoid", sc.substeps)
     x0 = sim.x.copy()
     xi0 = np.concatenate([closed.controller_state(c) for c in ctrls])
-    _perturb(sim, sim.m + MACHINE, EPS)
+    perturb(sim, sim.m + MACHINE, EPS)
     z = np.concatenate([sim.x[plant.keep] - x0[plant.keep], np.zeros(len(xi0))])
     got, want = [], []
     while not sim.done:
@@ -122,7 +122,7 @@ def test_least_damped_mode_decays_at_predicted_rate_and_frequency():
     vals, vl = np.linalg.eig(plant.a.T)  # left eigenvectors: A^T w = λ w
     w = vl[:, int(np.argmin(np.abs(vals - lam)))]
     x0 = sim.x[plant.keep].copy()
-    _perturb(sim, sim.m + MACHINE, EPS)
+    perturb(sim, sim.m + MACHINE, EPS)
     q = [w @ (sim.x[plant.keep] - x0)]
     while not sim.done:
         sim.advance()

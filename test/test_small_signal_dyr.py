@@ -11,6 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from test_small_signal import perturb
 
 from aec_node import small_signal as closed
 from spm_analysis import eig_cli
@@ -125,9 +126,7 @@ def test_linear_model_predicts_the_nonlinear_simulator_on_kundur(exciter_input, 
     step = closed.closed_loop(sim, plant, ctrls).sampled("trapezoid", sc.substeps)
     x0 = sim.x.copy()
     xi0 = np.concatenate([closed.controller_state(c) for c in ctrls])
-    x = x0.copy()
-    x[sim.m + 1] += EPS
-    sim.x, sim.y = x, sim.solver.solve_algebraic(x, sim.y)
+    perturb(sim, sim.m + 1, EPS)
     z = np.concatenate([sim.x[plant.keep] - x0[plant.keep], np.zeros(len(xi0))])
     got, want = [], []
     while not sim.done:
