@@ -277,10 +277,9 @@ def check_options(args: argparse.Namespace) -> None:
                                                  and args.realtime_factor > 0):
         raise ValueError(f"--realtime-factor must be a finite number > 0, got "
                          f"{args.realtime_factor}")
-    if args.rt_priority is not None or args.cpus is not None:  # the node's own check, early
-        RealtimeOptions(args.rt_priority or 0, RealtimeOptions.parse_cpus(args.cpus or ""))
-    if args.gil_interval is not None:
-        RealtimeOptions(gil_interval_s=args.gil_interval)
+    # the simulator node's own check of its OS options, before anything is started
+    RealtimeOptions(args.rt_priority or 0, RealtimeOptions.parse_cpus(args.cpus or ""),
+                    gil_interval_s=args.gil_interval or 0.0)
     if args.clock_every is not None and args.clock_every < 1:
         raise ValueError(f"--clock-every must be an integer >= 1, got {args.clock_every}")
     if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
