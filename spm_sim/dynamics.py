@@ -9,14 +9,14 @@ Values given on a unit override those of its `type`. Reactances in pu and H (MW*
 (pu/pu) on the unit's `mva` base; time constants in s.
 
 A PSS/E dyr file (a `.dyr` path, with the raw case it goes with) is read instead by
-load_dyr_dynamics: GENROU and GENCLS machines (spm_sim.genrou), IEEEX1, EXDC2, ESDC2A, EXST1,
-ESST3A and SEXS exciters (spm_sim.exciters, as ANDES defines them), TGOV1 and IEEEG1 governors
-(spm_sim.governors) and IEEEST, ST2CUT stabilizers (spm_sim.stabilizers), their parameters
-mapped as ANDES's dyr reader maps them
-(andes/io/psse-dyr.yaml: x''_q = x''_d, r_a = the raw generator's ZSORCE R, M = 2H,
-everything from MBASE to the system base). Any other model in the file is refused, naming
-model, file and line, or (with the case's drop_unsupported) left out with a warning listing
-it.
+load_dyr_dynamics: GENROU, GENSAL and GENCLS machines (spm_sim.genrou), IEEEX1, EXDC2,
+ESDC2A, EXST1, ESST3A and SEXS exciters (spm_sim.exciters, as ANDES defines them), TGOV1 and
+IEEEG1 governors (spm_sim.governors) and IEEEST, ST2CUT stabilizers (spm_sim.stabilizers),
+their parameters mapped as ANDES's dyr reader maps them (andes/io/psse-dyr.yaml: x''_q =
+x''_d, r_a = the raw generator's ZSORCE R, M = 2H, everything from MBASE to the system base;
+a GENSAL as its own model, not as ANDES's GENROU stand-in: spm_sim.genrou). Any other model
+in the file is refused, naming model, file and line, or (with the case's drop_unsupported)
+left out with a warning listing it.
 """
 
 from __future__ import annotations
@@ -244,6 +244,9 @@ ESST3A_FIELDS = ("T_R", "V_IMAX", "V_IMIN", "K_M", "T_C", "T_B", "K_A", "T_A", "
                  "T_M", "V_MMAX", "V_MMIN")
 SEXS_FIELDS = ("TA_TB", "T_B", "K", "T_E", "E_MIN", "E_MAX")
 GENCLS_FIELDS = ("H", "D")  # x'_d and r_a: the raw generator's ZSORCE (ANDES: xd1 = xs)
+# GENSAL: GENROU's without T'_q0 and X'_q (PSS/E; ANDES psse-dyr.yaml's inputs)
+GENSAL_FIELDS = ("Td10", "Td20", "Tq20", "H", "D", "xd", "xq", "xd1", "xd2", "xl", "S10",
+                 "S12")
 
 
 def _dyr_numbers(path: Path, rec, names: tuple[str, ...]) -> dict[str, float]:
@@ -268,7 +271,7 @@ def _check_exciter(path: Path, rec, values: dict[str, float]) -> None:
 
 def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) -> MachineData:
     """The machines, exciters and governors of a dyr file for its raw case (module
-    docstring); every online unit needs a GENROU or GENCLS record."""
+    docstring); every online unit needs a GENROU, GENSAL or GENCLS record."""
     if case.path is None or case.path.suffix.lower() != ".raw":
         raise DynamicsError(f"{path}: a dyr file's machines go with a PSS/E raw case, not "
                             f"{case.path}")
@@ -292,6 +295,7 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
             raise CaseFileError(path, rec.line, f"{model} at bus {rec.bus} id {rec.id}: no "
                                 f"such generator in {case.path}")
         table, fields = {"GENROU": (machines, GENROU_FIELDS),
+                         "GENSAL": (machines, GENSAL_FIELDS),
                          "GENCLS": (machines, GENCLS_FIELDS),
                          "TGOV1": (governors, TGOV1_FIELDS),
                          "IEEEG1": (governors, IEEEG1_FIELDS),
@@ -314,8 +318,8 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
     online = np.flatnonzero(case.gen["GEN_STATUS"] > 0)
     missing = [int(g) for g in online if int(g) not in machines]
     if missing:
-        raise DynamicsError(f"{path}: no GENROU or GENCLS record for the unit(s) at bus(es) "
-                            f"{[sources[g].bus for g in missing]}")
+        raise DynamicsError(f"{path}: no GENROU, GENSAL or GENCLS record for the unit(s) at "
+                            f"bus(es) {[sources[g].bus for g in missing]}")
     on_classical = sorted(g for g in exciters if machines.get(g, {}).get("model") == "GENCLS")
     if on_classical:
         raise DynamicsError(f"{path}: exciter at line(s) "
@@ -340,6 +344,8 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
             x = sources[g].zx
             machines[g].update(xd=x, xq=x, xd1=x, xq1=x, xd2=x, xl=0.0, Td10=1.0, Tq10=1.0,
                                Td20=1.0, Tq20=1.0, S10=0.0, S12=0.0)
+        elif machines[g]["model"] == "GENSAL":  # GENROU's salient-pole unit (spm_sim.genrou)
+            machines[g].update(xq1=machines[g]["xq"], Tq10=np.inf)
     if np.any(classical & ~(zx > 0.0)):
         raise DynamicsError(f"{path}: a GENCLS unit's ZSORCE X (its x'_d) must be > 0")
 
@@ -352,7 +358,8 @@ def load_dyr_dynamics(path: Path, case: Case, drop_unsupported: bool = False) ->
         ra=np.array([sources[g].zr for g in rows]) * to_sys,
         Td10=col("Td10"), Tq10=col("Tq10"), Td20=col("Td20"), Tq20=col("Tq20"),
         S10=col("S10"), S12=col("S12"), H=col("H") / to_sys, D=col("D") / to_sys,
-        classical=classical)
+        classical=classical,
+        salient=np.array([machines[g]["model"] == "GENSAL" for g in rows]))
     tgov1, gov_units, ieeeg1, g1_units = _governor_params(path, rows, governors, sources,
                                                           to_sys)
     exc = [exciters.get(g) for g in rows]

@@ -34,6 +34,15 @@ equations with x_d = x_q = x'_d = x'_q = x''_d, x_l = 0 and no saturation: then 
 ψ''_q = e'_d = 0, X_ad I_fd = X_aq I_1q + ... = E'_q, so E'_q and E'_d stand still; E_fd
 does not enter its E'_q row (a controller's u on such a unit has nothing to act on: PSS/E's
 and ANDES's GENCLS have no field), and its damper rows are set to 0 (they feed nothing).
+
+A salient-pole unit (PSS/E GENSAL; its equations as OpenIPSL's GENSAL, which its authors
+verified against PSS/E, and IEEE Std 1110-2019 model 2.1) is the same equations with
+x'_q = x_q and T'_q0 = inf: no q-axis transient winding (e'_d stays 0; its row is zero), one
+q-axis damper whose flux is ψ''_q = (1 - γ_q1) ψ_kq with T''_q0 dψ''_q/dt = -ψ''_q +
+(x_q - x''_q) I_q. Its saturation differs: on the d-axis only, a function of E'_q (not of
+|ψ''|):  X_ad I_fd = (as above, without S_e ψ''_d) + S_e(E'_q) E'_q,  X_aq I_1q = e'_d.
+ANDES 2.0 has no GENSAL (its dyr reader maps one to GENROU with x'_q = x'_d); unsaturated, a
+GENSAL equals ANDES's GENROU with x'_q = x_q, the comparison test/test_gensal.py makes.
 """
 
 from __future__ import annotations
@@ -69,6 +78,7 @@ class GenrouParams:
     H: np.ndarray
     D: np.ndarray
     classical: np.ndarray | None = None  # bool per machine: a GENCLS (module docstring)
+    salient: np.ndarray | None = None  # bool per machine: a GENSAL (module docstring)
 
 
 @dataclass
@@ -87,7 +97,7 @@ class GenrouPoint:
     ii: np.ndarray
     ifd: np.ndarray  # X_ad I_fd
     xaq: np.ndarray  # X_aq I_1q
-    se: np.ndarray  # S_e(|ψ''|)
+    se: np.ndarray  # S_e(|ψ''|); a GENSAL's S_e(E'_q)
     grad: dict[str, np.ndarray] | None = None
 
 
@@ -116,6 +126,14 @@ class GenrouBank:
         self.bus_rows = np.asarray(bus_rows, dtype=int)
         cls = np.zeros(self.m, dtype=bool) if p.classical is None else p.classical.astype(bool)
         self.dampers = (~cls).astype(float)  # 0: a classical unit's damper rows held at 0
+        self.salient = (np.zeros(self.m, dtype=bool) if p.salient is None
+                        else p.salient.astype(bool))
+        # a GENSAL's q-axis does not saturate (1.0: no GENSAL, the arrays' work saved)
+        self.any_salient = bool(self.salient.any())
+        self.q_sat = (~self.salient).astype(float) if self.any_salient else 1.0
+        if np.any(self.salient & ~((p.xq1 == p.xq) & (p.Tq10 == np.inf))):
+            raise ValueError("GENROU: a salient-pole (GENSAL) unit needs x'_q = x_q and "
+                             "T'_q0 = inf (no q-axis transient winding)")
         same = np.ones(self.m, dtype=bool)
         for v in (p.xq, p.xd1, p.xq1, p.xd2):
             same &= v == p.xd
@@ -159,7 +177,8 @@ class GenrouBank:
         zs = p.ra + 1j * p.xd2
         psi20 = i_t * zs + v
         psi_abs, psi_arg = np.abs(psi20), np.angle(psi20)
-        se0 = self._se(psi_abs)[0]
+        # |ψ''|'s saturation (GENROU's); a GENSAL's unsaturated q-axis gives its δ
+        se0 = np.where(self.salient, 0.0, self._se(psi_abs)[0])
         a_ = psi_abs * (1.0 + se0 * self.gqd)
         b_ = np.abs(i_t) * (p.xd2 - p.xq)
         ang = psi_arg - np.angle(i_t)
@@ -169,13 +188,15 @@ class GenrouBank:
         it_dq = np.conj(i_t * rot)
         psi2d, psi2q = psi_dq.real, -psi_dq.imag
         i_d, i_q = it_dq.imag, it_dq.real
-        vf0 = (se0 + 1.0) * psi2d + (p.xd - p.xd2) * i_d
+        e1q = psi2d + (p.xd1 - p.xd2) * i_d  # in steady state whatever the saturation
+        se_q = self._se(e1q)[0]  # a GENSAL's S_e(E'_q)
+        vf0 = np.where(self.salient, (1.0 + se_q) * e1q + (p.xd - p.xd1) * i_d,
+                       (se0 + 1.0) * psi2d + (p.xd - p.xd2) * i_d)
         vd = psi2q + p.xd2 * i_q - p.ra * i_d
         vq = psi2d - p.xd2 * i_d - p.ra * i_q
         tm0 = (vq + p.ra * i_q) * i_q + (vd + p.ra * i_d) * i_d
-        e1q = i_d * (p.xd1 - p.xd) - se0 * psi2d + vf0
         e1d = i_q * (p.xq - p.xq1) - se0 * self.gqd * psi2q
-        e2d = i_d * (p.xl - p.xd) - se0 * psi2d + vf0
+        e2d = psi2d - (p.xd2 - p.xl) * i_d
         e2q = -i_q * (p.xl - p.xq) - se0 * self.gqd * psi2q
         return {"delta": delta, "ed_p": -e1d, "eq_p": e1q, "psi_kd": e2d, "psi_kq": e2q,
                 "efd": vf0, "pm": tm0}
@@ -195,12 +216,18 @@ class GenrouBank:
         det = self.det
         i_d = (-p.xd2 * a_d - p.ra * a_q) / det
         i_q = (p.xd2 * a_q - p.ra * a_d) / det
+        sal = self.salient
         psi = np.hypot(psi2d, psi2q)
-        se, dse = self._se(psi)
+        if self.any_salient:  # GENSAL: S_e(E'_q) E'_q
+            se, dse = self._se(np.where(sal, eq, psi))
+            sat_d = np.where(sal, eq, psi2d)  # the d-axis flux S_e multiplies
+        else:
+            se, dse = self._se(psi)
+            sat_d = psi2d
         ifd = eq + (p.xd - p.xd1) * (self.gd1 * i_d - self.gd2 * kd + self.gd2 * eq) \
-            + se * psi2d
+            + se * sat_d
         xaq = e1d + (p.xq - p.xq1) * (self.gq2 * e1d - self.gq2 * kq - self.gq1 * i_q) \
-            + se * psi2q * self.gqd
+            + self.q_sat * se * psi2q * self.gqd
         pe = vd * i_d + vq * i_q
         pt = GenrouPoint(
             vd=vd, vq=vq, i_d=i_d, i_q=i_q, pe=pe, qe=vq * i_d - vd * i_q,
@@ -219,11 +246,15 @@ class GenrouBank:
         g_id = (-p.xd2 * g_ad - p.ra * g_aq) / det
         g_iq = (p.xd2 * g_aq - p.ra * g_ad) / det
         psi_ = np.where(psi > 0.0, psi, 1.0)
-        g_se = dse * (psi2d * g_p2d + psi2q * g_p2q) / psi_
-        g_ifd = (p.xd - p.xd1) * self.gd1 * g_id + se * g_p2d + psi2d * g_se
+        g_eq = z((N_IN, m))
+        g_eq[D_EQ] = 1.0
+        g_sat_d = np.where(sal, g_eq, g_p2d)
+        g_se = dse * np.where(sal, g_eq, (psi2d * g_p2d + psi2q * g_p2q) / psi_)
+        g_ifd = (p.xd - p.xd1) * self.gd1 * g_id + se * g_sat_d + sat_d * g_se
         g_ifd[D_EQ] += 1.0 + (p.xd - p.xd1) * self.gd2
         g_ifd[D_KD] -= (p.xd - p.xd1) * self.gd2
-        g_xaq = -(p.xq - p.xq1) * self.gq1 * g_iq + self.gqd * (se * g_p2q + psi2q * g_se)
+        g_xaq = -(p.xq - p.xq1) * self.gq1 * g_iq \
+            + self.q_sat * self.gqd * (se * g_p2q + psi2q * g_se)
         g_xaq[D_ED] -= 1.0 + (p.xq - p.xq1) * self.gq2
         g_xaq[D_KQ] -= (p.xq - p.xq1) * self.gq2
         g_pe = vd * g_id + i_d * g_vd + vq * g_iq + i_q * g_vq

@@ -2,11 +2,11 @@
 
 A dyr file is a sequence of records ``BUS 'MODEL' ID  p1 p2 ... /`` that may span lines and
 end with '/' (PSS/E POM, "Dynamics Data File"). Reading a case checks each record's model: a
-model that the project is to support (KNOWN) passes; any other is an unsupported record
-(refused naming model, file and line, or left out with a warning under drop_unsupported).
-A scenario with ``dynamics: dyr`` simulates the file's models (their parameters read by
-spm_sim.dynamics.load_dyr_dynamics: SIMULATED below, the rest refused there the same way);
-other scenarios take their dynamic data from their ``dynamics:`` file.
+model the project simulates (SIMULATED) passes; any other is an unsupported record (refused
+naming model, file and line, or left out with a warning under drop_unsupported). A scenario
+with ``dynamics: dyr`` simulates the file's models (their parameters read by
+spm_sim.dynamics.load_dyr_dynamics); other scenarios take their dynamic data from their
+``dynamics:`` file.
 """
 
 from __future__ import annotations
@@ -17,13 +17,10 @@ from pathlib import Path
 
 from spm_sim.case_io import CaseFileError, Unsupported, settle_unsupported
 
-# the issue's list (machines, exciters, governors, stabilizers), and EXDC2, which ANDES's
-# Kundur dyr uses
-KNOWN = ("GENCLS", "GENROU", "GENSAL", "IEEEX1", "EXST1", "ESST3A", "ESDC2A", "EXDC2",
-         "SEXS", "TGOV1", "IEEEG1", "IEEEST", "ST2CUT")
-# the models a scenario's dynamics: dyr simulates (spm_sim.dynamics.load_dyr_dynamics)
-SIMULATED = ("GENROU", "GENCLS", "TGOV1", "IEEEX1", "EXDC2", "EXST1", "ESST3A", "ESDC2A",
-             "SEXS", "IEEEG1", "IEEEST", "ST2CUT")
+# the models read and simulated (spm_sim.dynamics.load_dyr_dynamics): machines, exciters,
+# governors, stabilizers
+SIMULATED = ("GENROU", "GENSAL", "GENCLS", "TGOV1", "IEEEX1", "EXDC2", "EXST1", "ESST3A",
+             "ESDC2A", "SEXS", "IEEEG1", "IEEEST", "ST2CUT")
 
 
 @dataclass(frozen=True)
@@ -90,19 +87,19 @@ def _record(path: Path, line: int, record: str) -> DyrRecord:
 
 
 def check_dyr(path: Path | str, drop_unsupported: bool = False) -> list[str]:
-    """Notes on a dyr file's models; UnsupportedRecordError for models outside KNOWN."""
+    """Notes on a dyr file's models; UnsupportedRecordError for models outside SIMULATED."""
     path = Path(path)
     records = read_dyr(path)
     bad = [Unsupported(f"dyr model {r.model} at bus {r.bus} id {r.id}" if r.bus is not None
                        else f"dyr record {r.model} (not a PSS/E model record: no bus number)",
                        path, r.line)
-           for r in records if r.model.upper() not in KNOWN or r.bus is None]
+           for r in records if r.model.upper() not in SIMULATED or r.bus is None]
     notes = settle_unsupported(bad, drop_unsupported,
-                               f"Models read: {', '.join(KNOWN)}; or use "
+                               f"Models read: {', '.join(SIMULATED)}; or use "
                                "'case: {raw: FILE, dyr: FILE, drop_unsupported: true}'.")
     count = Counter(r.model.upper() for r in records
-                    if r.model.upper() in KNOWN and r.bus is not None)
+                    if r.model.upper() in SIMULATED and r.bus is not None)
     listing = ", ".join(f"{m} x{c}" for m, c in sorted(count.items()))
     notes.append(f"dyr {path.name}: {listing or 'no records'} (models checked; a scenario "
-                 f"with dynamics: dyr simulates {', '.join(SIMULATED)})")
+                 "with dynamics: dyr simulates them)")
     return notes

@@ -13,14 +13,14 @@ g does not depend on u, so B needs no network term. The machines' local measurem
 States kept: δ, ω of every machine; E'_d, E'_q for the two-axis model (the classical model
 holds E' constant: those rows of f are zero and are dropped); GENROU's six (δ, ω, E'_d, E'_q,
 ψ_kd, ψ_kq; spm_sim.genrou), a GENCLS unit's δ, ω only (its E' and damper fluxes stand still,
-dropped as the classical model's); the states of every bank group of the plant (exciters
-when they are in the loop, governors, and any other bank family: ``bank_groups``), named
-and assigned to machines through the bank's own state bookkeeping (``bank_states``: its
-n_states, state names, units), so a new bank that follows that protocol needs no change
-here. Non-windup limits of the exciters and governors (TGOV1's valve): the linearization is
-about a point where no limited state sits at its limit (checked through each bank's own
-``box_limits``, ``limit_margin``); at a limit the model is not differentiable and the
-result would not describe small motions.
+dropped as the classical model's), a GENSAL unit's five (its E'_d stays 0); the states of
+every bank group of the plant (exciters when they are in the loop, governors, and any other
+bank family: ``bank_groups``), named and assigned to machines through the bank's own state
+bookkeeping (``bank_states``: its n_states, state names, units), so a new bank that follows
+that protocol needs no change here. Non-windup limits of the exciters and governors
+(TGOV1's valve): the linearization is about a point where no limited state sits at its limit
+(checked through each bank's own ``box_limits``, ``limit_margin``); at a limit the model is
+not differentiable and the result would not describe small motions.
 
 Modal analysis (Kundur Sec. 12.2): eigenvalues λ_i, right eigenvectors v_i (columns), left
 eigenvectors w_i (w_i^T v_i = 1); frequency f = Im λ / 2π, damping ratio ζ = -Re λ / |λ|;
@@ -151,12 +151,12 @@ def _machine_blocks(model, classical: bool) -> list[tuple[str, int, np.ndarray]]
     if not model.genrou:
         return blocks
     # a GENCLS unit of a GENROU bank (spm_sim.genrou): its E'_d, E'_q and damper fluxes
-    # stand still (E' constant; the damper rows are zero): dropped, as the classical model's
-    cls = model.mach.p.classical
-    moving = every if cls is None else np.flatnonzero(~np.asarray(cls, dtype=bool))
-    return ([("delta", 0, every), ("omega", 1, every)]
-            + [(label, k, moving) for label, k in (("ed_p", 2), ("eq_p", 3), ("psi_kd", 4),
-                                                    ("psi_kq", 5))])
+    # stand still (E' constant; the damper rows are zero): dropped, as the classical model's;
+    # a GENSAL unit's E'_d too (no q-axis transient winding: its row is zero)
+    moving = np.flatnonzero(model.mach.dampers > 0.0)
+    with_ed = np.flatnonzero((model.mach.dampers > 0.0) & ~model.mach.salient)
+    return ([("delta", 0, every), ("omega", 1, every), ("ed_p", 2, with_ed)]
+            + [(label, k, moving) for label, k in (("eq_p", 3), ("psi_kd", 4), ("psi_kq", 5))])
 
 
 def _state_info(model, classical: bool) -> tuple[np.ndarray, StateInfo]:

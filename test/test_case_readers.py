@@ -216,13 +216,14 @@ def machine_id(value) -> str:
 
 def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str | Path,
                           models: set[str], bus: int, x_fault: float, raw: Path | None = None,
-                          andes_tol: float = 1e-10, extra_records: str = "") -> dict:
+                          andes_tol: float = 1e-10, extra_records: str = "",
+                          andes_dyr: Path | None = None) -> dict:
     """ANDES's raw file (or `raw`) and the `models` records of its dyr with `dynamics: dyr`:
     a 0.1 s bus fault (reactance x_fault), 5 s at h = 0.01 s, the implicit trapezoid in both
     tools (`dyr_name` an absolute path: a dyr file of the test's own); ANDES reads the same
-    files with its own parsers and dyr mapping (scripts/andes_oracle.build_from_files);
-    `extra_records` (dyr text) join the file. The
-    differences per sample, and our run."""
+    files with its own parsers and dyr mapping (scripts/andes_oracle.build_from_files), or
+    `andes_dyr` in place of our dyr (the same system in models ANDES has);
+    `extra_records` (dyr text) join the file. The differences per sample, and our run."""
     andes_env = load_script("andes_env")
     tmp_path.mkdir(parents=True, exist_ok=True)
     raw = raw or andes_cases / name / f"{name}.raw"
@@ -242,7 +243,7 @@ def dyr_run_against_andes(andes_cases, tmp_path, name: str, dyr_name: str | Path
     assert sim.initial_mismatch < 1e-10  # ANDES's initialization is a steady state here too
     run = run_offline(sc)
     assert run.diverged is None
-    spec = andes_env.files_spec(raw, dyr, sim.case, sc.events, sc.h, sc.t_end,
+    spec = andes_env.files_spec(raw, andes_dyr or dyr, sim.case, sc.events, sc.h, sc.t_end,
                                 load_model=sc.load_model, tol=andes_tol, max_iter=30, honest=1,
                                 event_eps=1e-7)
     spec["pflow_tol"] = 1e-12

@@ -94,9 +94,10 @@ def test_genrou_run_keeps_synchronism_and_the_governor_acts(tmp_path):
 
 
 def refused_then_dropped(path, refused: str, dropped: str) -> Simulator:
-    """The scenario at path refused (UnsupportedRecordError matching `refused`), then, with
-    its case's drop_unsupported, simulated with a warning matching `dropped`."""
-    with pytest.raises(UnsupportedRecordError, match=refused):
+    """The scenario at path refused (UnsupportedRecordError matching `refused`, from its dyr's
+    reading or its simulation), then, with its case's drop_unsupported, simulated with a
+    warning matching `dropped`."""
+    with pytest.raises((UnsupportedRecordError, ScenarioError), match=refused):
         Simulator(load_scenario(path))
     doc = yaml.safe_load(path.read_text())
     doc["case"]["drop_unsupported"] = True
@@ -106,13 +107,13 @@ def refused_then_dropped(path, refused: str, dropped: str) -> Simulator:
 
 
 def test_dyr_dynamics_refuse_what_they_do_not_simulate(tmp_path):
-    path = write_case(tmp_path, full_dyr() + "3 'GENSAL' 1" + " 1.0" * 12 + " /\n")
-    sim = refused_then_dropped(path, r"GENSAL at bus 3 id 1.*small\.dyr:6", "GENSAL")
+    path = write_case(tmp_path, full_dyr() + "3 'GENTPJ' 1" + " 1.0" * 12 + " /\n")
+    sim = refused_then_dropped(path, r"GENTPJ at bus 3 id 1.*small\.dyr:6", "GENTPJ")
     assert sim.model.genrou
     case = load_case(tmp_path / "small.raw")
     (tmp_path / "small.dyr").write_text(f"1 {GENROU}")
-    with pytest.raises(DynamicsError, match=r"no GENROU or GENCLS record for the unit\(s\) "
-                       r"at bus\(es\) \[3\]"):
+    with pytest.raises(DynamicsError, match=r"no GENROU, GENSAL or GENCLS record for the "
+                       r"unit\(s\) at bus\(es\) \[3\]"):
         load_dynamics(tmp_path / "small.dyr", case)
     (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}2 {TGOV1}")
     with pytest.raises(CaseFileError, match=r"small\.dyr:3: TGOV1 at bus 2 id 1: no such "
