@@ -22,7 +22,9 @@ right, left (ANDES's right eigenvectors N, columns, and left ones W = inv(N)^T, 
 x_name (ANDES state names), x_machine (each state's machine as "bus/PSS-E id", "" for none:
 files specs), As (the dense state matrix), init_residual (max |f| of the initialized
 differential equations, 0 at an equilibrium), timing_eig (s, ANDES's own calc_As + eig +
-participation), andes_version.
+participation), andes_version, fd_rows_max_change (NaN unless the input's ``fd_rows``,
+a list of ANDES model names, asked for EIG with those models' Jacobian rows replaced by
+central differences of ANDES's own residual: ``_eig_with_fd_rows`` says why).
 """
 
 from __future__ import annotations
@@ -62,7 +64,11 @@ def run_eig(spec: dict) -> dict[str, Any]:
     if not ss.EIG.run():
         raise RuntimeError("ANDES EIG failed")
     wall = time.perf_counter() - t0
+    fd_change = np.nan
+    if spec.get("fd_rows"):
+        fd_change = _eig_with_fd_rows(ss, spec["fd_rows"])
     return {
+        "fd_rows_max_change": fd_change,
         "mu": np.asarray(ss.EIG.mu, dtype=complex),
         "pfactors": np.asarray(ss.EIG.pfactors, dtype=float),
         "right": np.asarray(ss.EIG.N, dtype=complex),
@@ -76,9 +82,65 @@ def run_eig(spec: dict) -> dict[str, Any]:
     }
 
 
+def _eig_with_fd_rows(ss: Any, models: list[str], eps: float = 1e-6) -> float:
+    """EIG again with the Jacobian rows of the named models' variables replaced by central
+    differences (step eps) of ANDES's own residual at the equilibrium, the rest of its
+    analytic Jacobian and its own reduction kept. The largest change made to those rows.
+
+    Why: ANDES 2.0's analytic Jacobian of ESST3A leaves out the compound source's dependence
+    on the stator (its V_E = VB_x and I_N = IN rows have 0 where the derivatives by the
+    machine's v_d, v_q, I_d, I_q are up to 3.5 on IEEE 14), while its residual, which the
+    time-domain comparison checks, has it. A Jacobian error does not move ANDES's converged
+    time-domain steps, but it is EIG's matrix."""
+    dae, models_tds = ss.dae, ss.exist.pflow_tds
+    n, m = dae.n, dae.m
+    z0 = np.concatenate([np.array(dae.x, dtype=float), np.array(dae.y, dtype=float)])
+
+    def residual(z: np.ndarray) -> np.ndarray:
+        dae.x[:], dae.y[:] = z[:n], z[n:]
+        ss.vars_to_models()
+        ss.TDS.fg_update(models_tds)
+        return np.concatenate([np.array(dae.f, dtype=float), np.array(dae.g, dtype=float)])
+
+    names = [str(v) for v in dae.x_name] + [str(v) for v in dae.y_name]
+    rows = np.array([i for i, nm in enumerate(names) if any(f" {md} " in f" {nm} "
+                                                             for md in models)], dtype=int)
+    if rows.size == 0:
+        raise RuntimeError(f"no ANDES variables of {models}")
+    jac = np.block([[_dense(dae.fx), _dense(dae.fy)], [_dense(dae.gx), _dense(dae.gy)]])
+    fd = np.empty((rows.size, n + m))
+    for k in range(n + m):
+        step = np.zeros(n + m)
+        step[k] = eps
+        fd[:, k] = (residual(z0 + step)[rows] - residual(z0 - step)[rows]) / (2 * eps)
+    residual(z0)  # the equilibrium's values and flags back
+    change = float(np.max(np.abs(jac[rows] - fd)))
+    jac[rows] = fd
+    dae.fx, dae.fy = _sparse(jac[:n, :n]), _sparse(jac[:n, n:])
+    dae.gx, dae.gy = _sparse(jac[n:, :n]), _sparse(jac[n:, n:])
+    ss.EIG.calc_As()
+    ss.EIG.mu, ss.EIG.pfactors, ss.EIG.N, ss.EIG.W = ss.EIG.calc_pfactor()
+    return change
+
+
+def _dense(mat: Any) -> np.ndarray:
+    out = np.zeros(mat.size)
+    np.add.at(out, (np.array(mat.I, dtype=int).ravel(), np.array(mat.J, dtype=int).ravel()),
+              np.array(mat.V, dtype=float).ravel())
+    return out
+
+
+def _sparse(a: np.ndarray) -> Any:
+    from kvxopt import spmatrix
+
+    i, j = np.nonzero(a)
+    return spmatrix(a[i, j].tolist(), i.tolist(), j.tolist(), a.shape)
+
+
 def _state_machines(ss: Any) -> np.ndarray:
     """Per EIG state (EIG.x_name order), its machine as "bus/PSS-E id" ("" for none): a
-    machine's own states, and an exciter's or governor's through its ``syn`` parameter."""
+    machine's own states, an exciter's or governor's through its ``syn`` parameter, a
+    stabilizer's through its exciter's (``avr``)."""
     machine: dict[Any, str] = {}  # synchronous machine idx -> "bus/id"
     for name in ("GENROU", "GENCLS"):
         mdl = getattr(ss, name, None)
@@ -86,11 +148,20 @@ def _state_machines(ss: Any) -> np.ndarray:
             continue
         for idx, bus, sub in zip(mdl.idx.v, mdl.bus.v, mdl.subidx.v, strict=True):
             machine[idx] = f"{int(bus)}/{str(sub or '').strip()}"
+    syn_of: dict[Any, Any] = {}  # an exciter's idx -> its machine's (a stabilizer's `avr`)
+    for mdl in ss.models.values():
+        if mdl.n and "syn" in mdl.params:
+            syn_of.update(zip(mdl.idx.v, mdl.syn.v, strict=True))
     owner: dict[int, str] = {}  # DAE x address -> "bus/id"
     for mdl in ss.models.values():
         if not mdl.n or not mdl.states:
             continue
-        syn = mdl.syn.v if "syn" in mdl.params else mdl.idx.v
+        if "syn" in mdl.params:
+            syn = mdl.syn.v
+        elif "avr" in mdl.params:
+            syn = [syn_of.get(a) for a in mdl.avr.v]
+        else:
+            syn = mdl.idx.v
         for var in mdl.states.values():
             for addr, s in zip(var.a, syn, strict=True):
                 owner[int(addr)] = machine.get(s, "")
@@ -147,8 +218,8 @@ def eig_spec(sim: Any, case: str) -> dict[str, Any]:
     return spec
 
 
-def files_eig_spec(raw: Path, dyr: Path, case: Any, load_model: dict | None = None
-                   ) -> dict[str, Any]:
+def files_eig_spec(raw: Path, dyr: Path, case: Any, load_model: dict | None = None,
+                   fd_rows: tuple[str, ...] = ()) -> dict[str, Any]:
     """The oracle's input for a PSS/E raw and dyr file that ANDES reads with its own parsers
     and dyr mapping (andes_env.files_spec, andes_oracle.build_from_files: the same files as
     the product's ``dynamics: dyr`` scenario), at the power-flow operating point."""
@@ -157,6 +228,8 @@ def files_eig_spec(raw: Path, dyr: Path, case: Any, load_model: dict | None = No
 
     spec = andes_env.files_spec(raw, dyr, case, [], 0.01, 1.0, load_model=load_model)
     spec["pflow_tol"] = 1e-12
+    if fd_rows:
+        spec["fd_rows"] = list(fd_rows)
     return spec
 
 
