@@ -18,11 +18,13 @@ Usage (from the product's venv):
    apart).
 2. The engine: the same N tasks (contingency x controller, the screen's defaults) serially in
    this process, on a LocalCluster of 1 worker and of 2 workers; the cluster's start-up
-   apart. Dask's overhead per task = (wall on 1 worker - serial wall) / N, against the mean
-   task; the speed-up of 2 workers over 1.
+   apart. Dask's overhead per task (the gap between a worker's tasks) against the median
+   task, the screen's fixed cost (once per screen), the speed-up of 2 workers over 1 (whole
+   runs and task phases; `engine` says how each is measured), and beside it the same tasks
+   on 2 plain processes against 1 (no Dask: what the machine gives two processes).
 3. With --results DIR (a screen's Parquet results): the CPU per task over that screen and the
-   wall time the screen would take on 64 cores, from its tasks' measured CPU and the per-task
-   overhead of part 2.
+   wall time the screen would take on 64 cores, from its tasks' measured CPU, the per-task
+   overhead and the fixed cost of part 2.
 The script prints figures; it asserts nothing. The machine is shared: run the parts together,
 so the figures side by side were measured at the same moment.
 """
@@ -51,6 +53,7 @@ from spm_analysis.screen_task import (  # noqa: E402
     ScreenOptions,
     ScreenTask,
     contingency_scenario,
+    screen_contingency,
     simulate,
 )
 from spm_sim.contingencies import contingency_set  # noqa: E402
@@ -111,16 +114,26 @@ def _andes_once(task: ScreenTask) -> dict[str, float]:
 
 
 def engine(tasks: list[ScreenTask]) -> dict[str, Any]:
-    """Serial, then a LocalCluster of 1 and of 2 workers. Dask's overhead per task is
-    measured inside the 1-worker run, so that the machine's drift between runs does not enter
-    it: (the run's wall time - the sum of the tasks' own wall times) / tasks. The workers
-    import the product before the run, counted in the cluster's start-up (once per worker);
-    their first tasks (a new process's caches) are reported apart."""
+    """Serial, then a LocalCluster of 1 and of 2 workers. The workers import the product
+    before the run, counted in the cluster's start-up (once per worker); their first tasks
+    (a new process's caches) are reported apart. Inside each cluster run (so that the
+    machine's drift between runs does not enter them):
+    - Dask's overhead per task: on one worker, the gap between one task's end and the next
+      one's start (the client's arrival times less the task's own wall time; the result's
+      latency cancels), median over the tasks;
+    - the screen's fixed cost: the rest of the run's wall time (its keys and code digest, the
+      client's connection, the first task's way in and the last result's way out), once per
+      screen whatever its size;
+    - 2 workers against 1: the whole runs' wall times, and the task phase's (the tasks'
+      throughput, the fixed cost left out)."""
     from distributed import Client, LocalCluster
 
+    steal_ms = _load_script("bench_realtime").steal_ms  # the hypervisor's share, per run
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        stolen = steal_ms()
         serial = run_tasks(tasks, ResultStore(Path(tmp) / "serial"), workers=0)
+        out["serial_steal_s"] = (steal_ms() - stolen) / 1e3
         out["serial_wall_s"] = serial.wall_s
         out["task_cpu_mean_s"] = serial.task_cpu_s / len(tasks)
         for n in (1, 2):
@@ -133,29 +146,67 @@ def engine(tasks: list[ScreenTask]) -> dict[str, Any]:
                 client.run(importlib.import_module, "spm_analysis.screen_task")
                 started = time.perf_counter() - t0
                 store = ResultStore(Path(tmp) / f"dask{n}")
+                stolen = steal_ms()
                 report = run_tasks(tasks, store, scheduler=cluster.scheduler_address)
+                out[f"dask{n}_steal_s"] = (steal_ms() - stolen) / 1e3
             rows = sorted(store.read_rows(), key=lambda r: r["finished_unix"])
             out[f"dask{n}_start_s"] = started
             out[f"dask{n}_wall_s"] = report.wall_s
             out[f"dask{n}_task_wall_s"] = sum(r["wall_s"] for r in rows)
-            first = {}
+            # the task phase: the first task's start to the last result
+            out[f"dask{n}_task_phase_s"] = (rows[-1]["finished_unix"]
+                                            - min(r["finished_unix"] - r["wall_s"] for r in rows))
+            first, gaps, last_end = {}, [], {}
             for r in rows:
                 first.setdefault(r["worker"], r["wall_s"])
+                if r["worker"] in last_end:
+                    gaps.append(r["finished_unix"] - r["wall_s"] - last_end[r["worker"]])
+                last_end[r["worker"]] = r["finished_unix"]
             out[f"dask{n}_first_task_s"] = statistics.fmean(first.values())
             out[f"dask{n}_task_wall_median_s"] = statistics.median(r["wall_s"] for r in rows)
+            out[f"dask{n}_gap_median_s"] = statistics.median(gaps)
+            # the workers' busy share of the task phase: below 1 by the gaps and by the
+            # tail, when one worker runs the last long task while the other has none left
+            out[f"dask{n}_busy"] = out[f"dask{n}_task_wall_s"] / (
+                n * out[f"dask{n}_task_phase_s"])
+        for n in (1, 2):  # the peer: the same tasks on n plain processes, no Dask
+            out[f"plain{n}_wall_s"] = _plain_processes(tasks, n)
     n = len(tasks)
-    out["overhead_per_task_s"] = (out["dask1_wall_s"] - out["dask1_task_wall_s"]) / n
-    out["overhead_pct"] = 100 * out["overhead_per_task_s"] / (out["dask1_task_wall_s"] / n)
+    out["speedup_2_over_1_plain"] = out["plain1_wall_s"] / out["plain2_wall_s"]
+    out["overhead_per_task_s"] = out["dask1_gap_median_s"]
+    out["overhead_pct"] = 100 * out["overhead_per_task_s"] / out["dask1_task_wall_median_s"]
+    out["fixed_per_screen_s"] = out["dask1_wall_s"] - out["dask1_task_phase_s"]
+    out["all_over_tasks_s"] = (out["dask1_wall_s"] - out["dask1_task_wall_s"]) / n
     out["speedup_2_over_1"] = out["dask1_wall_s"] / out["dask2_wall_s"]
+    out["speedup_2_over_1_tasks"] = out["dask1_task_phase_s"] / out["dask2_task_phase_s"]
     return out
 
 
-def projection(results: Path, overhead_s: float) -> dict[str, float]:
+def _warm(_: int) -> None:
+    """A pool process's imports; the pause lets every process of the pool take one."""
+    importlib.import_module("spm_analysis.screen_task")
+    time.sleep(0.5)
+
+
+def _plain_processes(tasks: list[ScreenTask], n: int) -> float:
+    """Wall time of the tasks on n fresh processes (ProcessPoolExecutor, spawn, the product
+    imported before the clock starts), in submission order like the Dask runs."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
+        list(pool.map(_warm, range(n)))
+        t0 = time.perf_counter()
+        list(pool.map(screen_contingency, tasks))
+        return time.perf_counter() - t0
+
+
+def projection(results: Path, overhead_s: float, fixed_s: float) -> dict[str, float]:
     rows = [r for r in ResultStore(results).read_rows() if not r["error"]]
     cpu = [r["cpu_s"] for r in rows]
     total = sum(cpu) + overhead_s * len(cpu)
     return {"tasks": len(cpu), "cpu_median_s": statistics.median(cpu),
-            "cpu_total_s": sum(cpu), "projected_wall_s": total / CORES_PROJECTED,
+            "cpu_total_s": sum(cpu), "projected_wall_s": fixed_s + total / CORES_PROJECTED,
             "longest_task_s": max(cpu)}
 
 
@@ -212,15 +263,24 @@ def main() -> int:
         print(f"Engine, {len(tasks)} tasks ({e['task_cpu_mean_s']:.2f} s CPU each, serial):")
         print(f"  serial {e['serial_wall_s']:.1f} s; LocalCluster 1 worker "
               f"{e['dask1_wall_s']:.1f} s (start {e['dask1_start_s']:.1f} s), 2 workers "
-              f"{e['dask2_wall_s']:.1f} s (start {e['dask2_start_s']:.1f} s)")
-        print(f"  Dask's overhead per task {e['overhead_per_task_s'] * 1e3:.0f} ms "
-              f"({e['overhead_pct']:.1f} % of a task, inside the 1-worker run); a worker's "
-              f"first task {e['dask1_first_task_s']:.2f} s against the median "
+              f"{e['dask2_wall_s']:.1f} s (start {e['dask2_start_s']:.1f} s); the "
+              f"hypervisor's steal in each run {e['serial_steal_s']:.1f} / "
+              f"{e['dask1_steal_s']:.1f} / {e['dask2_steal_s']:.1f} s")
+        print(f"  Dask's overhead per task {e['overhead_per_task_s'] * 1e3:.1f} ms "
+              f"({e['overhead_pct']:.2f} % of the median task; the gap between a worker's "
+              f"tasks, 1-worker run); the screen's fixed cost {e['fixed_per_screen_s']:.2f} s "
+              f"(all of it spread over these {len(tasks)} tasks: "
+              f"{e['all_over_tasks_s'] * 1e3:.0f} ms each)")
+        print(f"  a worker's first task {e['dask1_first_task_s']:.2f} s against the median "
               f"{e['dask1_task_wall_median_s']:.2f} s; 2 workers x "
-              f"{e['speedup_2_over_1']:.2f} over 1")
+              f"{e['speedup_2_over_1']:.2f} over 1 (whole run), x "
+              f"{e['speedup_2_over_1_tasks']:.2f} (task phase; the workers busy "
+              f"{100 * e['dask2_busy']:.0f} % of it); the same tasks on 2 plain processes "
+              f"against 1 (no Dask): x {e['speedup_2_over_1_plain']:.2f}")
     if args.results is not None:
-        overhead = figures.get("engine", {}).get("overhead_per_task_s", 0.0)
-        pr = projection(args.results, max(overhead, 0.0))
+        eng = figures.get("engine", {})
+        pr = projection(args.results, max(eng.get("overhead_per_task_s", 0.0), 0.0),
+                        eng.get("fixed_per_screen_s", 0.0))
         figures["projection"] = pr
         print(f"Screen {args.results}: {pr['tasks']} tasks, {pr['cpu_total_s']:.0f} s CPU "
               f"(median task {pr['cpu_median_s']:.1f} s, longest {pr['longest_task_s']:.1f} s);"

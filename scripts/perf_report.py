@@ -16,7 +16,7 @@ docs/performance.md and the README's handful of figures (the rest of both files 
 - ``scripts/bench_transport.py``: the lockstep exchange alone, rclpy against plain UDP
   (8 peer processes; 54 with ``--processes``);
 - ``scripts/bench_screen.py``: the screen's offline run against ANDES on one contingency, Dask's
-  overhead per task and 2 workers against 1;
+  overhead per task and 2 workers against 1 (2 plain processes against 1 beside it);
 - ``scripts/bench_runtime.py``: whole launched runs of S2 with the AEC on all 54 machines,
   interleaved: composed (one process) against its DDS transport and with recording; with
   ``--processes`` also 54 controller processes against the wait-set loop and with recording.
@@ -198,13 +198,18 @@ def screen_rows(tmp: Path, andes: bool) -> list[Row]:
     rows.append(("screen's offline run, AEC / RNC (same contingency)",
                  f"{off['aec']['per_cpu_s']:.2f} / {off['rnc']['per_cpu_s']:.2f} simulated s "
                  "per CPU s", f"IEEE exciters {none:.2f}", "", cmd))
-    rows.append(("Dask's overhead per screening task (12 tasks, LocalCluster of 1 worker)",
-                 f"{eng['overhead_per_task_s'] * 1e3:.0f} ms ({eng['overhead_pct']:.1f} % of a "
-                 "task)", f"the tasks' own {eng['dask1_task_wall_s'] / 12:.2f} s each",
+    rows.append(("Dask's overhead per screening task (the gap between a worker's tasks, "
+                 "LocalCluster of 1 worker, 12 tasks)",
+                 f"{eng['overhead_per_task_s'] * 1e3:.1f} ms ({eng['overhead_pct']:.2f} % of a "
+                 "task)", f"the median task {eng['dask1_task_wall_median_s']:.2f} s; the "
+                 f"screen's fixed cost {eng['fixed_per_screen_s']:.2f} s once",
                  f"≤ 2 %: {'met' if eng['overhead_pct'] <= 2 else 'missed'}", cmd))
-    rows.append(("screen on 2 workers against 1", f"x {eng['speedup_2_over_1']:.2f}",
-                 f"1 worker {eng['dask1_wall_s']:.1f} s, 2 workers {eng['dask2_wall_s']:.1f} s",
-                 f"≥ 1.8: {'met' if eng['speedup_2_over_1'] >= 1.8 else 'missed'}", cmd))
+    rows.append(("screen on 2 workers against 1 (task phase; whole run)",
+                 f"x {eng['speedup_2_over_1_tasks']:.2f}; x {eng['speedup_2_over_1']:.2f}",
+                 f"1 worker {eng['dask1_wall_s']:.1f} s, 2 workers {eng['dask2_wall_s']:.1f} s; "
+                 f"the same tasks on 2 plain processes against 1 (no Dask): x "
+                 f"{eng['speedup_2_over_1_plain']:.2f}",
+                 f"≥ 1.8: {'met' if eng['speedup_2_over_1_tasks'] >= 1.8 else 'missed'}", cmd))
     return rows
 
 
