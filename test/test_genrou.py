@@ -201,12 +201,39 @@ def test_exst1_from_a_dyr_steady_with_an_exact_jacobian(tmp_path):
     y = sim.y + 1e-2 * rng.standard_normal(model.ny)
     model.u = 1e-2 * rng.standard_normal(2)
     assert_jacobian_is_exact(model, x, y)
-    doc = yaml.safe_load((tmp_path / "s.yaml").read_text())
-    (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}1 'EXST1'"
-                                        + with_states.replace(" 0.0 0.01 1.0", " 0.1 0.01 1.0"))
-    with pytest.raises(ValueError, match="K_C != 0 is not simulated"):
-        Simulator(load_scenario(tmp_path / "s.yaml"))
-    assert doc["dynamics"] == "dyr"
+
+
+def test_exst1_with_kc_reads_the_field_current_at_its_output_limit(tmp_path):
+    """EXST1 with K_C != 0: its output limits V_RMAX - K_C X_ad I_fd, V_RMIN - K_C X_ad I_fd
+    read the field current (a stator_input bank). Steady inside the limits; the Jacobian
+    exact inside, and at the upper limit where E_FD follows X_ad I_fd (V_RMAX set so that
+    V_F is beyond V_RMAX - K_C X_ad I_fd at the perturbed point)."""
+    # TR VIMAX VIMIN TC TB KA TA VRMAX VRMIN KC KF TF
+    inside = " 1 0.02 99 -99 0.01 0.02 50 0.02 9999 -9999 0.2 0.5 1.0 /\n"
+    sc = load_scenario(write_case(tmp_path, f"1 {GENROU}3 {GENROU}1 'EXST1'{inside}"
+                                  f"3 'EXST1'{inside}"))
+    sim = Simulator(sc)
+    model = sim.model
+    (grp,) = model.groups
+    assert grp.bank.stator_input
+    assert sim.initial_mismatch < 1e-10
+    assert np.max(np.abs(model.residual(sim.x, sim.y)[0])) < 1e-10
+    rng = np.random.default_rng(11)
+    x = sim.x + 1e-2 * rng.standard_normal(model.nx)
+    y = sim.y + 1e-2 * rng.standard_normal(model.ny)
+    assert_jacobian_is_exact(model, x, y)
+    # at the limit: V_F = (K_F/T_F)(V_R - X_W) > V_RMAX - K_C X_ad I_fd
+    ifd = model.field_current_at(x, y)
+    xs = x[grp.offset: grp.offset + grp.bank.n_states]
+    vf = 0.5 * (xs[grp.bank._i["V_R"]] - xs[grp.bank._i["X_W"]])
+    vrmax = float(np.min(vf + 0.2 * ifd)) - 0.05
+    limited = inside.replace(" 9999 -9999 0.2", f" {vrmax!r} -9999 0.2")
+    (tmp_path / "small.dyr").write_text(f"1 {GENROU}3 {GENROU}1 'EXST1'{limited}"
+                                        f"3 'EXST1'{limited}")
+    model = Simulator(load_scenario(tmp_path / "s.yaml")).model
+    efd = model.efd(x, y)
+    assert np.allclose(efd, vrmax - 0.2 * model.field_current_at(x, y), atol=1e-12)
+    assert_jacobian_is_exact(model, x, y)
 
 
 def assert_steady_with_an_exact_jacobian(tmp_path, dyr_text: str, kind: str, n_states: int,

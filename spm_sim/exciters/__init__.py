@@ -10,12 +10,14 @@ names, ``state_index(i, name)`` one global index.
 family, as in ANDES: ``dc1c``, ``ac4c``; what they share in ``common``). PSS/E IEEEX1 and
 EXDC2 (from dyr files) are DC1C banks with ANDES's variations (``dc1c.IEEEX1Bank``,
 ``dc1c.EXDC2Bank``: K_E as given, V_T-scaled V_R limits, speed times E_FD out); PSS/E EXST1
-as ANDES defines it is ``exst1.EXST1Bank``; ESDC2A a DC1C bank too (``dc1c.ESDC2ABank``),
+as ANDES defines it is ``exst1.EXST1Bank`` (a ``stator_input`` bank where K_C != 0: its
+output limits read I_FD); ESDC2A a DC1C bank too (``dc1c.ESDC2ABank``),
 ESST3A ``esst3a.ESST3ABank`` (its E_FD reads the stator: ``stator_input``) and SEXS
 ``sexs.SEXSBank``.
 
 Inputs per unit: terminal voltage V_T (pu), supplementary signal u at the AVR summing junction
-(error = V_REF + u - V_C, paper Remark 4) and field current I_FD (AC4C's K_C term only).
+(error = V_REF + u - V_C, paper Remark 4) and field current I_FD (the K_C terms of AC4C
+and EXST1, ESST3A's compound source).
 Output: E_FD in exciter per unit, the same E_FD as in the machine equation
 T'_d0 dE'_q/dt = -E_q + E_FD.
 
@@ -98,11 +100,12 @@ def field_voltage_limits(kind: str, params: Mapping[str, float], efd0: float
     exciter ("none").
 
     SEXS: (E_MIN, E_MAX); ESST3A: V_BMAX times (V_MMIN, V_MMAX), the floor at most 0.
-    AC4C: the regulator's output limits (V_RMIN, V_RMAX): E_FD is that output, limited to
-    [V_RMIN, V_RMAX - K_C I_FD]; with K_C > 0 the ceiling is lower by K_C I_FD (the bound
-    returned is then the larger V_RMAX). DC1C: the ceiling is the E_FD at which the exciter in
-    steady state needs V_R = V_RMAX, E (K_E + S_E(E)) = V_RMAX, with K_E as the bank computes
-    it at E_FD0; the floor is E_FDMIN where given, else 0 (no reversed field in steady state).
+    AC4C, EXST1: the regulator's output limits (V_RMIN, V_RMAX): E_FD is that output, limited
+    to [V_RMIN, V_RMAX - K_C I_FD] (EXST1: both lowered by K_C I_FD); with K_C > 0 the
+    ceiling is lower by K_C I_FD (the bound returned is then the larger V_RMAX). DC1C: the
+    ceiling is the E_FD at which the exciter in steady state needs V_R = V_RMAX,
+    E (K_E + S_E(E)) = V_RMAX, with K_E as the bank computes it at E_FD0; the floor is
+    E_FDMIN where given, else 0 (no reversed field in steady state).
     """
     if kind == "none":
         return float("nan"), float("nan")

@@ -6,10 +6,13 @@ Per unit (u at the summing junction, where ANDES sums a PSS's output):
     V_L = clip(V_I, V_IMIN, V_IMAX)                   (hard limit)
     T_B dV_LL/dt = V_L - V_LL, y = V_LL + (T_C/T_B)(V_L - V_LL)  (state if T_B > 0, else y = V_L)
     T_A dV_R/dt = K_A y - V_R
-    E_FD = V_R, or V_RMAX / V_RMIN where V_F lies beyond them (ANDES's output limiter tests
-           the rate feedback V_F, not V_R: taken over as it is)
-STATE_ORDER within a unit: V_C, V_LL, V_R, X_W. K_C (the field-current term of the output
-limits) is refused unless 0, and the hard limits are left out of the Jacobian.
+    E_FD = V_R, or V_FMAX / V_FMIN where V_F lies beyond them (ANDES's output limiter tests
+           the rate feedback V_F, not V_R: taken over as it is), V_FMAX = V_RMAX - K_C X_ad I_fd,
+           V_FMIN = V_RMIN - K_C X_ad I_fd (PSS/E's I_FD, ANDES's XadIfd)
+STATE_ORDER within a unit: V_C, V_LL, V_R, X_W. The input hard limit is left out of the
+Jacobian. With K_C != 0 on a unit E_FD reads the field current: the bank is then a
+``stator_input`` bank (spm_sim.exciters.esst3a says what that asks; only I_fd enters here),
+and E_FD's slopes at the output limit are -K_C by X_ad I_fd and 0 by the states.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .common import ExciterBankBase, _check_positive, _Layout, _params_array
+from .esst3a import STATOR_NAMES
 
 EXST1_DEFAULTS: dict[str, float] = {  # ANDES's defaults
     "T_R": 0.01, "V_IMAX": 0.2, "V_IMIN": 0.0, "T_C": 1.0, "T_B": 1.0, "K_A": 80.0,
@@ -39,9 +43,8 @@ class EXST1Bank(ExciterBankBase):
         self.params = p
         self.n_units = len(params_list)
         _check_positive(p, ("T_A", "K_A", "T_F"), self.KIND)
-        if np.any(p["K_C"] != 0.0):
-            raise ValueError(f"EXST1: K_C != 0 is not simulated (units "
-                             f"{np.flatnonzero(p['K_C'] != 0.0).tolist()})")
+        # E_FD reads X_ad I_fd through the output limits (module docstring)
+        self.stator_input = bool(np.any(p["K_C"] != 0.0))
         if np.any(p["T_R"] < 0.0) or np.any(p["T_B"] < 0.0):
             raise ValueError("EXST1: negative time constant")
         self._r = np.where(p["T_B"] > 0.0, p["T_C"] / np.where(p["T_B"] > 0.0, p["T_B"], 1.0),
@@ -85,15 +88,42 @@ class EXST1Bank(ExciterBankBase):
         y = vll + self._r * (vl - vll)
         return vc, vr, xw, vf, vl, inside, vll, y
 
-    def efd(self, x: np.ndarray) -> np.ndarray:
+    def _output_limits(self, x: np.ndarray, ifd: np.ndarray | None
+                       ) -> tuple[np.ndarray, ...]:
+        """V_F, V_FMIN, V_FMAX, and where V_F is at or beyond each (module docstring)."""
         p = self.params
-        vr, xw = x[self._i["V_R"]], x[self._i["X_W"]]
-        vf = self._kw * (vr - xw)
-        return np.where(vf >= p["V_RMAX"], p["V_RMAX"], np.where(vf <= p["V_RMIN"],
-                                                                  p["V_RMIN"], vr))
+        if ifd is None:
+            if self.stator_input:
+                raise ValueError("EXST1 with K_C != 0: E_FD needs the field current")
+            ifd = self._zeros
+        vf = self._kw * (x[self._i["V_R"]] - x[self._i["X_W"]])
+        lo, hi = p["V_RMIN"] - p["K_C"] * ifd, p["V_RMAX"] - p["K_C"] * ifd
+        return vf, lo, hi, vf <= lo, vf >= hi
+
+    def efd(self, x: np.ndarray, ifd: np.ndarray | None = None,
+            stator: Sequence[np.ndarray] | None = None) -> np.ndarray:
+        _, lo, hi, at_lo, at_hi = self._output_limits(x, ifd)
+        return np.where(at_hi, hi, np.where(at_lo, lo, x[self._i["V_R"]]))
+
+    def input_jacobian(self, x: np.ndarray, vt: np.ndarray, u: np.ndarray,
+                       ifd: np.ndarray | None = None,
+                       stator: Sequence[np.ndarray] | None = None) -> dict:
+        """The ``stator_input`` slopes (as ESST3ABank.input_jacobian): f reads none of the
+        stator inputs; E_FD reads X_ad I_fd at its output limits only."""
+        _, _, _, at_lo, at_hi = self._output_limits(x, ifd)
+        limited = at_lo | at_hi
+        zero_f = sp.csr_matrix((self.n_states, self.n_units))
+        f = {name: zero_f for name in STATOR_NAMES}
+        efd = {name: self._zeros for name in STATOR_NAMES}
+        efd["ifd"] = np.where(limited, -self.params["K_C"], 0.0)
+        units = np.arange(self.n_units)
+        efd_x = sp.csr_matrix((np.where(limited, 0.0, 1.0), (units, self._i["V_R"])),
+                              shape=(self.n_units, self.n_states))
+        return {"f": f, "efd": efd, "efd_x": efd_x}
 
     def initialize(self, efd0: np.ndarray, vt0: np.ndarray,
-                   ifd0: np.ndarray | None = None) -> np.ndarray:
+                   ifd0: np.ndarray | None = None,
+                   stator: Sequence[np.ndarray] | None = None) -> np.ndarray:
         efd0, vt0 = self._check_init_inputs(efd0, vt0, self.n_units)
         p = self.params
         v_l0 = efd0 / p["K_A"]
@@ -106,7 +136,8 @@ class EXST1Bank(ExciterBankBase):
         return x0
 
     def derivatives(self, x: np.ndarray, vt: np.ndarray, u: np.ndarray,
-                    ifd: np.ndarray | None = None) -> np.ndarray:
+                    ifd: np.ndarray | None = None,
+                    stator: Sequence[np.ndarray] | None = None) -> np.ndarray:
         p = self.params
         vc, vr, xw, _, vl, _, vll, y = self._signals(x, vt, u)
         dx = np.empty(self.n_states)
@@ -118,7 +149,7 @@ class EXST1Bank(ExciterBankBase):
         return dx
 
     def jacobian(self, x: np.ndarray, vt: np.ndarray, u: np.ndarray,
-                 ifd: np.ndarray | None = None
+                 ifd: np.ndarray | None = None, stator: Sequence[np.ndarray] | None = None
                  ) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
         """(df/dx, df/dV_T, df/du), a fixed pattern per bank (entries may hold 0)."""
         p = self.params
