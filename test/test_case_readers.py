@@ -15,6 +15,7 @@ listing them.
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -348,6 +349,24 @@ def test_ieee14_st2cut_on_its_exst1_unit_equals_andes(andes_cases, tmp_path):
     peak = stabilizer_peaks(r["scenario"])
     print(f"ieee14 ST2CUT@2: max |V_SS| {peak[1]:.3f} pu")
     assert peak[1] > 0.01  # the stabilizer acts (it reaches its LSMAX = 0.05)
+    assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10
+    assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01
+
+
+def test_ieee14_exst1_with_kc_equals_andes(andes_cases, tmp_path):
+    """IEEE 14's EXST1 with K_C = 0.2 (ANDES's default; the file's is 0): the bank reads the
+    field current (stator_input), a whole run within 1e-5 pu and 0.01 deg of ANDES. Its
+    output limiter stays off here (V_RMAX 9999): docs/cases.md says what happens where it
+    engages."""
+    records = [replace(r, params=(*r.params[:9], "0.2", *r.params[10:]))
+               if r.model.upper() == "EXST1" else r
+               for r in read_dyr(andes_cases / "ieee14" / "ieee14.dyr")]
+    dyr = tmp_path / "ieee14_kc.dyr"
+    write_dyr_subset(records, {"GENROU", "TGOV1", "EXST1", "IEEEG1"}, dyr)
+    r = dyr_run_against_andes(andes_cases, tmp_path / "run", "ieee14", dyr,
+                              {"GENROU", "TGOV1", "EXST1", "IEEEG1"}, 4, 0.01)
+    (grp,) = Simulator(r["scenario"]).model.groups
+    assert grp.bank.KIND == "EXST1" and grp.bank.stator_input
     assert r["omega_max"] > 1e-3 and r["swing_deg"] > 10
     assert r["d_omega"].max() < 1e-5 and r["d_angle"].max() < 0.01
 
