@@ -498,9 +498,8 @@ def run(scenario: Scenario | str, controller: Controller | None = None,
     diverged = None
     u = np.zeros(sim.m)
     while True:
-        meas = sim.measurements()
-        if controller is not None:
-            u = np.asarray(controller(meas), dtype=float)
+        if controller is not None:  # u = 0 held without one: no measurement to build
+            u = np.asarray(controller(sim.measurements()), dtype=float)
         rec.record(dataclasses.replace(sim.snapshot(), u=u.copy()))
         if sim.done:
             break
