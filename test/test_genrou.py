@@ -189,18 +189,9 @@ def test_exst1_from_a_dyr_steady_with_an_exact_jacobian(tmp_path):
     # TR VIMAX VIMIN TC TB KA TA VRMAX VRMIN KC KF TF
     with_states = " 1 0.02 99 -99 0.01 0.02 50 0.02 9999 -9999 0.0 0.01 1.0 /\n"
     without = " 1 0.0 99 -99 0.0 0.0 50 0.02 9999 -9999 0.0 0.01 1.0 /\n"
-    sc = load_scenario(write_case(tmp_path, f"1 {GENROU}3 {GENROU}1 'EXST1'{with_states}"
-                                  f"3 'EXST1'{without}"))
-    sim = Simulator(sc)
-    model = sim.model
-    (grp,) = model.groups
-    assert grp.bank.KIND == "EXST1" and grp.bank.n_states == 4 + 2
-    assert sim.initial_mismatch < 1e-10
-    rng = np.random.default_rng(7)
-    x = sim.x + 1e-2 * rng.standard_normal(model.nx)
-    y = sim.y + 1e-2 * rng.standard_normal(model.ny)
-    model.u = 1e-2 * rng.standard_normal(2)
-    assert_jacobian_is_exact(model, x, y)
+    assert_steady_with_an_exact_jacobian(
+        tmp_path, f"1 {GENROU}3 {GENROU}1 'EXST1'{with_states}3 'EXST1'{without}", "EXST1",
+        4 + 2, seed=7)
 
 
 def test_exst1_with_kc_reads_the_field_current_at_its_output_limit(tmp_path):
@@ -210,18 +201,17 @@ def test_exst1_with_kc_reads_the_field_current_at_its_output_limit(tmp_path):
     V_F is beyond V_RMAX - K_C X_ad I_fd at the perturbed point)."""
     # TR VIMAX VIMIN TC TB KA TA VRMAX VRMIN KC KF TF
     inside = " 1 0.02 99 -99 0.01 0.02 50 0.02 9999 -9999 0.2 0.5 1.0 /\n"
-    sc = load_scenario(write_case(tmp_path, f"1 {GENROU}3 {GENROU}1 'EXST1'{inside}"
-                                  f"3 'EXST1'{inside}"))
-    sim = Simulator(sc)
+    sim = assert_steady_with_an_exact_jacobian(
+        tmp_path, f"1 {GENROU}3 {GENROU}1 'EXST1'{inside}3 'EXST1'{inside}", "EXST1", 8,
+        seed=11)
     model = sim.model
     (grp,) = model.groups
     assert grp.bank.stator_input
-    assert sim.initial_mismatch < 1e-10
+    model.u = np.zeros(2)  # the helper's supplementary input taken back: steady
     assert np.max(np.abs(model.residual(sim.x, sim.y)[0])) < 1e-10
     rng = np.random.default_rng(11)
     x = sim.x + 1e-2 * rng.standard_normal(model.nx)
     y = sim.y + 1e-2 * rng.standard_normal(model.ny)
-    assert_jacobian_is_exact(model, x, y)
     # at the limit: V_F = (K_F/T_F)(V_R - X_W) > V_RMAX - K_C X_ad I_fd
     ifd = model.field_current_at(x, y)
     xs = x[grp.offset: grp.offset + grp.bank.n_states]
