@@ -60,13 +60,19 @@ def perturb(sim: Simulator, index: int, eps: float) -> None:
 def _run_both(machine_model: str, exciter_input: str, kind: str):
     sc = _scenario(machine_model, exciter_input).with_(controllers={"default": kind})
     sim = Simulator(sc)
-    plant = linearize(sim)
     ctrls = closed.build_controllers(sim, PARAMS.get(exciter_input, DEFAULT_PARAMS))
+    return predicted_against_run(sim, linearize(sim), ctrls, sim.m + MACHINE, EPS)
+
+
+def predicted_against_run(sim: Simulator, plant, ctrls, index: int, eps: float):
+    """The closed loop's linear model, sampled as the simulator steps (trapezoid, u held),
+    from x[index] kicked by eps, beside the nonlinear run of the same kick: (loop, got,
+    want), each row the plant's kept states and the controllers' states off their start."""
     loop = closed.closed_loop(sim, plant, ctrls)
-    step = loop.sampled("trapezoid", sc.substeps)
+    step = loop.sampled("trapezoid", sim.scenario.substeps)
     x0 = sim.x.copy()
     xi0 = np.concatenate([closed.controller_state(c) for c in ctrls])
-    perturb(sim, sim.m + MACHINE, EPS)
+    perturb(sim, index, eps)
     z = np.concatenate([sim.x[plant.keep] - x0[plant.keep], np.zeros(len(xi0))])
     got, want = [], []
     while not sim.done:

@@ -11,7 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from test_small_signal import perturb
+from test_small_signal import predicted_against_run
 
 from aec_node import small_signal as closed
 from spm_analysis import eig_cli
@@ -123,19 +123,8 @@ def test_linear_model_predicts_the_nonlinear_simulator_on_kundur(exciter_input, 
     sim = Simulator(sc)
     plant = linearize(sim)
     ctrls = closed.build_controllers(sim, config_dir() / "controllers.yaml")
-    step = closed.closed_loop(sim, plant, ctrls).sampled("trapezoid", sc.substeps)
-    x0 = sim.x.copy()
-    xi0 = np.concatenate([closed.controller_state(c) for c in ctrls])
-    perturb(sim, sim.m + 1, EPS)
-    z = np.concatenate([sim.x[plant.keep] - x0[plant.keep], np.zeros(len(xi0))])
-    got, want = [], []
-    while not sim.done:
-        meas = sim.measurements()
-        sim.advance(np.array([c.update(meas.local(j))[0] for j, c in enumerate(ctrls)]))
-        z = step @ z
-        got.append(sim.x[plant.keep] - x0[plant.keep])
-        want.append(z[:plant.n].copy())
-    got, want = np.array(got), np.array(want)
+    _, got, want = predicted_against_run(sim, plant, ctrls, sim.m + 1, EPS)
+    got, want = got[:, :plant.n], want[:, :plant.n]  # the plant's states
     kinds = np.array(plant.states.kind)
     for k in sorted(set(kinds)):
         sel = kinds == k
